@@ -1,0 +1,1 @@
+//! The DMIO network of the paper (issue 5).

@@ -1,0 +1,1 @@
+//! Modules with named parameters, built only from differentiable ops (issue 4).

@@ -1,0 +1,17 @@
+//! # dmio
+//!
+//! DMIO stereo matching ("Rethinking Iterative Stereo Matching from Diffusion Bridge Model
+//! Perspective") on a from-scratch, deterministic CPU tensor and autograd core.
+//!
+//! The crate is layered; each layer depends only on the ones below it:
+//! - [`tensor`]: contiguous n-d arrays over `f32`/`f64` and the kernels (GEMM, reductions, layout).
+//! - [`autograd`]: a tape of differentiable ops, each with its forward and backward side by side.
+//! - [`layers`]: modules with named parameters, built only from autograd ops.
+//! - [`dmio`]: the network of the paper.
+//! - [`check`]: the verification harness (finite-difference gradient checks, PyTorch fixtures).
+
+pub mod autograd;
+pub mod check;
+pub mod dmio;
+pub mod layers;
+pub mod tensor;

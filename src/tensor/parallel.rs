@@ -1,0 +1,57 @@
+//! Deterministic parallel loops.
+//!
+//! Work is split into chunks of a fixed size that never depends on the number of threads, and each
+//! chunk of the output is written by exactly one task. Reductions sum each chunk sequentially and
+//! combine the partial results in chunk order, so the bits of a result never depend on scheduling.
+
+use super::Float;
+use rayon::prelude::*;
+
+/// Elements per parallel task for elementwise loops and for the partial sums of a reduction.
+pub const CHUNK: usize = 4096;
+
+/// Fills `out[i] = f(i)` for every index, in parallel chunks of [`CHUNK`] elements.
+pub fn fill_indexed<T: Float>(out: &mut [T], f: impl Fn(usize) -> T + Sync) {
+    if out.len() <= CHUNK {
+        out.iter_mut().enumerate().for_each(|(i, o)| *o = f(i));
+        return;
+    }
+    out.par_chunks_mut(CHUNK).enumerate().for_each(|(c, chunk)| {
+        let base = c * CHUNK;
+        chunk.iter_mut().enumerate().for_each(|(i, o)| *o = f(base + i));
+    });
+}
+
+/// Runs `f(row_index, row)` over consecutive rows of `row_len` elements, in parallel when the
+/// total is large. Each row is owned by one task.
+pub fn for_each_row<T: Float>(out: &mut [T], row_len: usize, f: impl Fn(usize, &mut [T]) + Sync) {
+    if row_len == 0 {
+        return;
+    }
+    if out.len() <= CHUNK {
+        out.chunks_mut(row_len).enumerate().for_each(|(r, row)| f(r, row));
+    } else {
+        let rows_per_task = (CHUNK / row_len).max(1);
+        out.par_chunks_mut(rows_per_task * row_len)
+            .enumerate()
+            .for_each(|(t, block)| {
+                for (r, row) in block.chunks_mut(row_len).enumerate() {
+                    f(t * rows_per_task + r, row);
+                }
+            });
+    }
+}
+
+/// Sum of `values` in a fixed association: sequential within chunks of [`CHUNK`], chunks in
+/// parallel, partial sums added in chunk order.
+pub fn sum<T: Float>(values: &[T]) -> T {
+    if values.len() <= CHUNK {
+        return sequential_sum(values);
+    }
+    let partials: Vec<T> = values.par_chunks(CHUNK).map(sequential_sum).collect();
+    sequential_sum(&partials)
+}
+
+fn sequential_sum<T: Float>(values: &[T]) -> T {
+    values.iter().fold(T::zero(), |acc, &v| acc + v)
+}
