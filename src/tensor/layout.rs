@@ -247,7 +247,7 @@ mod tests {
         let x = iota(&[2, 3]);
         let g = gather(&x, 1, &[2, 0, 1, 1], &[2, 2]);
         assert_eq!(g.data(), &[2., 0., 4., 4.]);
-        let s = scatter_add(&Tensor::ones(&[2, 2]), &[2, 3], 1, &[2, 0, 1, 1]);
+        let s = scatter_add(&Tensor::<f64>::ones(&[2, 2]), &[2, 3], 1, &[2, 0, 1, 1]);
         assert_eq!(s.data(), &[1., 0., 1., 0., 2., 0.]);
     }
 }
