@@ -1,0 +1,11 @@
+//! The differentiable ops, one family per file. Each file adds methods to [`Var`](super::Var):
+//! the forward computes the value with `tensor` kernels and records a backward closure that
+//! saves only what the derivative needs.
+
+mod activation;
+mod arith;
+mod matmul;
+mod reduce;
+mod shape;
+mod softmax;
+mod unary;
