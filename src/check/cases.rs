@@ -15,7 +15,7 @@ pub enum Domain {
     Any,
     /// Uniform in `[0.5, 2)` (log, sqrt, pow, division by this input).
     Positive,
-    /// `|x|` uniform in `[0.1, 2)` with a random sign (kinks at 0: relu, abs, leaky_relu).
+    /// `|x|` in `[0.1, 2)` with either sign (kinks at 0: relu, abs, leaky_relu).
     AwayFromZero,
     /// Uniform in `[-2, 2)` but at least 0.05 from ±0.5, the bounds of the `clamp` cases.
     AwayFromHalf,
@@ -27,12 +27,11 @@ impl Domain {
     /// Samples a tensor of `shape` from this domain.
     pub fn sample<T: Float>(self, shape: &[usize], rng: &mut SeededRng) -> Tensor<T> {
         let raw = uniform::<f64>(shape, -2.0, 2.0, rng);
-        let mut signs = uniform::<f64>(shape, -1.0, 1.0, rng).into_data().into_iter();
         let fix = |x: f64| -> f64 {
             match self {
                 Domain::Any => x,
                 Domain::Positive => 0.5 + (x + 2.0) * 0.375,
-                Domain::AwayFromZero => (0.1 + (x + 2.0) * 0.475).copysign(signs.next().unwrap_or(1.0)),
+                Domain::AwayFromZero => (0.1 + x.abs() * 0.95).copysign(x),
                 Domain::AwayFromHalf if (x.abs() - 0.5).abs() < 0.05 => x + 0.1_f64.copysign(x),
                 Domain::AwayFromHalf => x,
                 Domain::Wide => x * 15.0,
