@@ -20,8 +20,14 @@ struct ParamInner<T: Float> {
 impl<T: Float> Param<T> {
     /// A parameter named `name` with an initial value.
     pub fn new(name: impl Into<String>, value: Tensor<T>) -> Self {
-        let inner = ParamInner { name: name.into(), value: RefCell::new(Rc::new(value)), grad: RefCell::new(None) };
-        Self { inner: Rc::new(inner) }
+        let inner = ParamInner {
+            name: name.into(),
+            value: RefCell::new(Rc::new(value)),
+            grad: RefCell::new(None),
+        };
+        Self {
+            inner: Rc::new(inner),
+        }
     }
 
     /// The state_dict name.
@@ -37,7 +43,12 @@ impl<T: Float> Param<T> {
     /// Replaces the value; panics if the shape changes (a parameter's shape is fixed).
     pub fn set_value(&self, value: Tensor<T>) {
         let old_shape = self.value().shape().to_vec();
-        assert_eq!(value.shape(), old_shape, "Param::set_value: {} changes shape", self.name());
+        assert_eq!(
+            value.shape(),
+            old_shape,
+            "Param::set_value: {} changes shape",
+            self.name()
+        );
         *self.inner.value.borrow_mut() = Rc::new(value);
     }
 

@@ -62,7 +62,13 @@ static NEXT_TAPE_ID: AtomicU64 = AtomicU64::new(0);
 impl<T: Float> Tape<T> {
     fn with_recording(recording: bool) -> Self {
         let id = NEXT_TAPE_ID.fetch_add(1, Ordering::Relaxed);
-        Self { inner: Rc::new(RefCell::new(TapeInner { id, recording, nodes: Vec::new() })) }
+        Self {
+            inner: Rc::new(RefCell::new(TapeInner {
+                id,
+                recording,
+                nodes: Vec::new(),
+            })),
+        }
     }
 
     /// A tape that records ops for a backward pass.
@@ -103,8 +109,19 @@ impl<T: Float> Tape<T> {
         }
         let index = inner.nodes.len();
         let shape = value.shape().to_vec();
-        inner.nodes.push(Node { parents: Vec::new(), backward: None, param, shape });
-        Var { value, node: Some(NodeRef { tape: Rc::clone(&self.inner), index }) }
+        inner.nodes.push(Node {
+            parents: Vec::new(),
+            backward: None,
+            param,
+            shape,
+        });
+        Var {
+            value,
+            node: Some(NodeRef {
+                tape: Rc::clone(&self.inner),
+                index,
+            }),
+        }
     }
 }
 
@@ -117,7 +134,10 @@ impl<T: Float> Default for Tape<T> {
 impl<T: Float> Var<T> {
     /// A value that needs no gradient (data, labels, anything not being learned).
     pub fn constant(value: Tensor<T>) -> Self {
-        Self { value: Rc::new(value), node: None }
+        Self {
+            value: Rc::new(value),
+            node: None,
+        }
     }
 
     /// The forward value.
@@ -148,14 +168,21 @@ impl<T: Float> Var<T> {
         backward: impl FnOnce(&Tensor<T>, &[bool]) -> Vec<Option<Tensor<T>>> + 'static,
     ) -> Self {
         let value = value.into();
-        let Some(tape) = parents.iter().find_map(|p| p.node.as_ref()).map(|n| Rc::clone(&n.tape)) else {
+        let Some(tape) = parents
+            .iter()
+            .find_map(|p| p.node.as_ref())
+            .map(|n| Rc::clone(&n.tape))
+        else {
             return Self { value, node: None };
         };
         let parent_ids = parents
             .iter()
             .map(|p| {
                 p.node.as_ref().map(|n| {
-                    assert!(Rc::ptr_eq(&n.tape, &tape), "op: operands were recorded on different tapes");
+                    assert!(
+                        Rc::ptr_eq(&n.tape, &tape),
+                        "op: operands were recorded on different tapes"
+                    );
                     n.index
                 })
             })
@@ -163,14 +190,27 @@ impl<T: Float> Var<T> {
         let mut inner = tape.borrow_mut();
         let index = inner.nodes.len();
         let shape = value.shape().to_vec();
-        inner.nodes.push(Node { parents: parent_ids, backward: Some(Box::new(backward)), param: None, shape });
+        inner.nodes.push(Node {
+            parents: parent_ids,
+            backward: Some(Box::new(backward)),
+            param: None,
+            shape,
+        });
         drop(inner);
-        Self { value, node: Some(NodeRef { tape, index }) }
+        Self {
+            value,
+            node: Some(NodeRef { tape, index }),
+        }
     }
 
     /// Backpropagates from a scalar (one-element) value, seeding its gradient with 1.
     pub fn backward(&self) -> Gradients<T> {
-        assert_eq!(self.value.len(), 1, "backward: output of shape {:?} is not a scalar; use backward_with", self.shape());
+        assert_eq!(
+            self.value.len(),
+            1,
+            "backward: output of shape {:?} is not a scalar; use backward_with",
+            self.shape()
+        );
         self.backward_with(Tensor::ones(self.shape()))
     }
 
@@ -178,20 +218,32 @@ impl<T: Float> Var<T> {
     /// recorded up to this one runs once in reverse order and releases what it saved. Parameter
     /// gradients are accumulated into the parameters; leaf gradients are returned.
     pub fn backward_with(&self, grad: Tensor<T>) -> Gradients<T> {
-        let node = self.node.as_ref().expect("backward: this value does not depend on any leaf");
-        assert_eq!(grad.shape(), self.shape(), "backward: seed gradient shape differs from the output's");
+        let node = self
+            .node
+            .as_ref()
+            .expect("backward: this value does not depend on any leaf");
+        assert_eq!(
+            grad.shape(),
+            self.shape(),
+            "backward: seed gradient shape differs from the output's"
+        );
         let (tape_id, mut nodes) = {
             let mut inner = node.tape.borrow_mut();
             (inner.id, std::mem::take(&mut inner.nodes))
         };
-        assert!(node.index < nodes.len(), "backward: the tape was already consumed by an earlier backward");
+        assert!(
+            node.index < nodes.len(),
+            "backward: the tape was already consumed by an earlier backward"
+        );
         nodes.truncate(node.index + 1);
         let mut grads: Vec<Option<Tensor<T>>> = (0..nodes.len()).map(|_| None).collect();
         let mut leaves: Vec<Option<Tensor<T>>> = (0..nodes.len()).map(|_| None).collect();
         grads[node.index] = Some(grad);
         while let Some(node) = nodes.pop() {
             let index = nodes.len();
-            let Some(grad) = grads[index].take() else { continue };
+            let Some(grad) = grads[index].take() else {
+                continue;
+            };
             match node.backward {
                 Some(backward) => {
                     let needs: Vec<bool> = node.parents.iter().map(Option::is_some).collect();
@@ -216,7 +268,11 @@ impl<T: Float> Var<T> {
 
 /// Adds a gradient into a node's slot (a value used twice receives the sum).
 fn accumulate<T: Float>(slot: &mut Option<Tensor<T>>, grad: Tensor<T>, shape: &[usize]) {
-    assert_eq!(grad.shape(), shape, "backward: an op returned a gradient of the wrong shape");
+    assert_eq!(
+        grad.shape(),
+        shape,
+        "backward: an op returned a gradient of the wrong shape"
+    );
     match slot {
         Some(existing) => existing.add_assign(&grad),
         None => *slot = Some(grad),
@@ -227,7 +283,11 @@ impl<T: Float> Gradients<T> {
     /// The gradient of a leaf, or `None` if no gradient reached it.
     pub fn get(&self, leaf: &Var<T>) -> Option<&Tensor<T>> {
         let node = leaf.node.as_ref()?;
-        assert_eq!(node.tape.borrow().id, self.tape_id, "Gradients::get: the leaf belongs to another tape");
+        assert_eq!(
+            node.tape.borrow().id,
+            self.tape_id,
+            "Gradients::get: the leaf belongs to another tape"
+        );
         self.leaves.get(node.index)?.as_ref()
     }
 }

@@ -2,3 +2,13 @@
 //! with PyTorch fixtures. Shared by the test suite and `dmio selfcheck`.
 
 pub mod cases;
+pub mod fixtures;
+pub mod gradcheck;
+pub mod report;
+
+/// The fixture directory of this source tree (`tests/fixtures`).
+pub fn default_fixture_dir() -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests")
+        .join("fixtures")
+}

@@ -42,8 +42,15 @@ fn row_offset(mut row_index: usize, dims: &[usize], view_strides: &[usize]) -> u
 /// Reorders axes: result axis `a` is input axis `perm[a]`.
 pub fn permute<T: Float>(x: &Tensor<T>, perm: &[usize]) -> Tensor<T> {
     let mut seen = vec![false; x.ndim()];
-    if perm.len() != x.ndim() || perm.iter().any(|&p| p >= x.ndim() || std::mem::replace(&mut seen[p], true)) {
-        panic!("permute: {perm:?} is not a permutation of the axes of shape {:?}", x.shape());
+    if perm.len() != x.ndim()
+        || perm
+            .iter()
+            .any(|&p| p >= x.ndim() || std::mem::replace(&mut seen[p], true))
+    {
+        panic!(
+            "permute: {perm:?} is not a permutation of the axes of shape {:?}",
+            x.shape()
+        );
     }
     let own = strides(x.shape());
     let shape: Vec<usize> = perm.iter().map(|&p| x.shape()[p]).collect();
@@ -63,7 +70,11 @@ pub fn inverse_permutation(perm: &[usize]) -> Vec<usize> {
 /// Elements `start..start + len` along `axis`.
 pub fn narrow<T: Float>(x: &Tensor<T>, axis: usize, start: usize, len: usize) -> Tensor<T> {
     if axis >= x.ndim() || start + len > x.shape()[axis] {
-        panic!("narrow: range {start}..{} on axis {axis} is outside shape {:?}", start + len, x.shape());
+        panic!(
+            "narrow: range {start}..{} on axis {axis} is outside shape {:?}",
+            start + len,
+            x.shape()
+        );
     }
     let own = strides(x.shape());
     let mut shape = x.shape().to_vec();
@@ -75,25 +86,43 @@ pub fn narrow<T: Float>(x: &Tensor<T>, axis: usize, start: usize, len: usize) ->
 pub fn broadcast_to<T: Float>(x: &Tensor<T>, shape: &[usize]) -> Tensor<T> {
     let target = super::shape::broadcast_shapes("broadcast_to", x.shape(), shape);
     if target != shape {
-        panic!("broadcast_to: shape {:?} cannot be expanded to {shape:?}", x.shape());
+        panic!(
+            "broadcast_to: shape {:?} cannot be expanded to {shape:?}",
+            x.shape()
+        );
     }
-    strided_copy(x.data(), 0, shape, &super::shape::broadcast_strides(x.shape(), shape))
+    strided_copy(
+        x.data(),
+        0,
+        shape,
+        &super::shape::broadcast_strides(x.shape(), shape),
+    )
 }
 
 /// `(outer, axis, inner)` sizes of a shape around one axis.
 pub fn split_at_axis(shape: &[usize], axis: usize) -> (usize, usize, usize) {
-    (numel(&shape[..axis]), shape[axis], numel(&shape[axis + 1..]))
+    (
+        numel(&shape[..axis]),
+        shape[axis],
+        numel(&shape[axis + 1..]),
+    )
 }
 
 /// Joins tensors along `axis`; all other dimensions must agree.
 pub fn concat<T: Float>(parts: &[&Tensor<T>], axis: usize) -> Tensor<T> {
-    let first = parts.first().expect("concat: needs at least one tensor").shape();
+    let first = parts
+        .first()
+        .expect("concat: needs at least one tensor")
+        .shape();
     for p in parts {
         let same = p.ndim() == first.len()
             && axis < first.len()
             && (0..first.len()).all(|a| a == axis || p.shape()[a] == first[a]);
         if !same {
-            panic!("concat: shape {:?} does not fit {first:?} along axis {axis}", p.shape());
+            panic!(
+                "concat: shape {:?} does not fit {first:?} along axis {axis}",
+                p.shape()
+            );
         }
     }
     let mut shape = first.to_vec();
@@ -112,12 +141,25 @@ pub fn concat<T: Float>(parts: &[&Tensor<T>], axis: usize) -> Tensor<T> {
 /// Pads every axis `a` with `pads[a].0` elements before and `pads[a].1` after, all `value`.
 pub fn pad<T: Float>(x: &Tensor<T>, pads: &[(usize, usize)], value: T) -> Tensor<T> {
     if pads.len() != x.ndim() {
-        panic!("pad: {} (before, after) pairs given for shape {:?}", pads.len(), x.shape());
+        panic!(
+            "pad: {} (before, after) pairs given for shape {:?}",
+            pads.len(),
+            x.shape()
+        );
     }
-    let shape: Vec<usize> = x.shape().iter().zip(pads).map(|(&d, &(b, a))| d + b + a).collect();
+    let shape: Vec<usize> = x
+        .shape()
+        .iter()
+        .zip(pads)
+        .map(|(&d, &(b, a))| d + b + a)
+        .collect();
     let mut out = Tensor::full(&shape, value);
     let out_strides = strides(&shape);
-    let interior: usize = pads.iter().zip(&out_strides).map(|(&(b, _), &s)| b * s).sum();
+    let interior: usize = pads
+        .iter()
+        .zip(&out_strides)
+        .map(|(&(b, _), &s)| b * s)
+        .sum();
     let Some((&last, outer_dims)) = x.shape().split_last() else {
         return x.clone();
     };
@@ -133,7 +175,12 @@ pub fn pad<T: Float>(x: &Tensor<T>, pads: &[(usize, usize)], value: T) -> Tensor
 /// The inverse of [`pad`]: the interior of a padded tensor.
 pub fn unpad<T: Float>(padded: &Tensor<T>, pads: &[(usize, usize)]) -> Tensor<T> {
     let own = strides(padded.shape());
-    let shape: Vec<usize> = padded.shape().iter().zip(pads).map(|(&d, &(b, a))| d - b - a).collect();
+    let shape: Vec<usize> = padded
+        .shape()
+        .iter()
+        .zip(pads)
+        .map(|(&d, &(b, a))| d - b - a)
+        .collect();
     let offset = pads.iter().zip(&own).map(|(&(b, _), &s)| b * s).sum();
     strided_copy(padded.data(), offset, &shape, &own)
 }
@@ -142,7 +189,10 @@ pub fn unpad<T: Float>(padded: &Tensor<T>, pads: &[(usize, usize)]) -> Tensor<T>
 pub fn index_select<T: Float>(x: &Tensor<T>, axis: usize, indices: &[usize]) -> Tensor<T> {
     let (outer, n, inner) = split_at_axis(x.shape(), axis);
     if let Some(&bad) = indices.iter().find(|&&i| i >= n) {
-        panic!("index_select: index {bad} out of range for axis {axis} of shape {:?}", x.shape());
+        panic!(
+            "index_select: index {bad} out of range for axis {axis} of shape {:?}",
+            x.shape()
+        );
     }
     let mut shape = x.shape().to_vec();
     shape[axis] = indices.len();
@@ -158,7 +208,12 @@ pub fn index_select<T: Float>(x: &Tensor<T>, axis: usize, indices: &[usize]) -> 
 
 /// Adjoint of [`index_select`]: adds the slices of `grad` into a zero tensor of `shape` at
 /// `indices` along `axis`, in index order (repeated indices accumulate).
-pub fn index_add<T: Float>(grad: &Tensor<T>, shape: &[usize], axis: usize, indices: &[usize]) -> Tensor<T> {
+pub fn index_add<T: Float>(
+    grad: &Tensor<T>,
+    shape: &[usize],
+    axis: usize,
+    indices: &[usize],
+) -> Tensor<T> {
     let (outer, n, inner) = split_at_axis(shape, axis);
     let mut out = Tensor::zeros(shape);
     let dst = out.data_mut();
@@ -176,7 +231,12 @@ pub fn index_add<T: Float>(grad: &Tensor<T>, shape: &[usize], axis: usize, indic
 
 /// `torch.gather`: `out[..., j, ...] = x[..., index[..., j, ...], ...]` along `axis`, where
 /// `index` has the shape of the output and agrees with `x` on every other axis.
-pub fn gather<T: Float>(x: &Tensor<T>, axis: usize, index: &[usize], index_shape: &[usize]) -> Tensor<T> {
+pub fn gather<T: Float>(
+    x: &Tensor<T>,
+    axis: usize,
+    index: &[usize],
+    index_shape: &[usize],
+) -> Tensor<T> {
     check_gather_shapes("gather", x.shape(), axis, index, index_shape);
     let (_, n, inner) = split_at_axis(x.shape(), axis);
     let k = index_shape[axis];
@@ -188,7 +248,12 @@ pub fn gather<T: Float>(x: &Tensor<T>, axis: usize, index: &[usize], index_shape
 
 /// Adjoint of [`gather`]: `out[..., index[..., j, ...], ...] += grad[..., j, ...]`, sequential in
 /// flat order so repeated indices accumulate deterministically.
-pub fn scatter_add<T: Float>(grad: &Tensor<T>, shape: &[usize], axis: usize, index: &[usize]) -> Tensor<T> {
+pub fn scatter_add<T: Float>(
+    grad: &Tensor<T>,
+    shape: &[usize],
+    axis: usize,
+    index: &[usize],
+) -> Tensor<T> {
     let (_, n, inner) = split_at_axis(shape, axis);
     let k = grad.shape()[axis];
     let mut out = Tensor::zeros(shape);
@@ -200,7 +265,13 @@ pub fn scatter_add<T: Float>(grad: &Tensor<T>, shape: &[usize], axis: usize, ind
     out
 }
 
-fn check_gather_shapes(op: &str, shape: &[usize], axis: usize, index: &[usize], index_shape: &[usize]) {
+fn check_gather_shapes(
+    op: &str,
+    shape: &[usize],
+    axis: usize,
+    index: &[usize],
+    index_shape: &[usize],
+) {
     let fits = index_shape.len() == shape.len()
         && axis < shape.len()
         && (0..shape.len()).all(|a| a == axis || index_shape[a] == shape[a])

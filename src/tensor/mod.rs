@@ -7,6 +7,7 @@
 
 mod float;
 pub mod gemm;
+pub mod io;
 pub mod layout;
 pub mod parallel;
 pub mod random;
@@ -53,12 +54,18 @@ impl<T: Float> Tensor<T> {
                 data.len()
             )));
         }
-        Ok(Self { shape: shape.to_vec(), data })
+        Ok(Self {
+            shape: shape.to_vec(),
+            data,
+        })
     }
 
     /// A tensor of the given shape with every element equal to `value`.
     pub fn full(shape: &[usize], value: T) -> Self {
-        Self { shape: shape.to_vec(), data: vec![value; shape::numel(shape)] }
+        Self {
+            shape: shape.to_vec(),
+            data: vec![value; shape::numel(shape)],
+        }
     }
 
     /// All zeros.
@@ -73,14 +80,20 @@ impl<T: Float> Tensor<T> {
 
     /// A 0-dimensional tensor holding one value.
     pub fn scalar(value: T) -> Self {
-        Self { shape: Vec::new(), data: vec![value] }
+        Self {
+            shape: Vec::new(),
+            data: vec![value],
+        }
     }
 
     /// A tensor whose element at flat index `i` is `f(i)`.
     pub fn from_fn(shape: &[usize], f: impl Fn(usize) -> T + Sync) -> Self {
         let mut data = vec![T::zero(); shape::numel(shape)];
         parallel::fill_indexed(&mut data, f);
-        Self { shape: shape.to_vec(), data }
+        Self {
+            shape: shape.to_vec(),
+            data,
+        }
     }
 
     /// The dimensions.
@@ -120,7 +133,13 @@ impl<T: Float> Tensor<T> {
 
     /// The single value of a one-element tensor; panics otherwise.
     pub fn item(&self) -> T {
-        assert_eq!(self.len(), 1, "item: tensor of shape {:?} has {} elements", self.shape, self.len());
+        assert_eq!(
+            self.len(),
+            1,
+            "item: tensor of shape {:?} has {} elements",
+            self.shape,
+            self.len()
+        );
         self.data[0]
     }
 
@@ -129,7 +148,10 @@ impl<T: Float> Tensor<T> {
         if shape::numel(shape) != self.len() {
             panic!("reshape: cannot view shape {:?} as {shape:?}", self.shape);
         }
-        Self { shape: shape.to_vec(), data: self.data }
+        Self {
+            shape: shape.to_vec(),
+            data: self.data,
+        }
     }
 
     /// Applies `f` to every element.
@@ -150,16 +172,26 @@ impl<T: Float> Tensor<T> {
     /// Adds `other` (same shape) into `self`.
     pub fn add_assign(&mut self, other: &Self) {
         if self.shape != other.shape {
-            panic!("add_assign: shapes {:?} and {:?} differ", self.shape, other.shape);
+            panic!(
+                "add_assign: shapes {:?} and {:?} differ",
+                self.shape, other.shape
+            );
         }
-        self.data.iter_mut().zip(&other.data).for_each(|(a, &b)| *a += b);
+        self.data
+            .iter_mut()
+            .zip(&other.data)
+            .for_each(|(a, &b)| *a += b);
     }
 
     /// Converts every element to another float type.
     pub fn cast<U: Float>(&self) -> Tensor<U> {
         Tensor {
             shape: self.shape.clone(),
-            data: self.data.iter().map(|&v| U::from_f64_lossy(v.to_f64_exact())).collect(),
+            data: self
+                .data
+                .iter()
+                .map(|&v| U::from_f64_lossy(v.to_f64_exact()))
+                .collect(),
         }
     }
 
@@ -176,7 +208,10 @@ impl<T: Float> Tensor<T> {
 
     /// Copies from an `ndarray` array of any layout.
     pub fn from_ndarray(array: &ndarray::ArrayD<T>) -> Self {
-        Self { shape: array.shape().to_vec(), data: array.iter().copied().collect() }
+        Self {
+            shape: array.shape().to_vec(),
+            data: array.iter().copied().collect(),
+        }
     }
 }
 

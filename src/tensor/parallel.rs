@@ -16,10 +16,15 @@ pub fn fill_indexed<T: Float>(out: &mut [T], f: impl Fn(usize) -> T + Sync) {
         out.iter_mut().enumerate().for_each(|(i, o)| *o = f(i));
         return;
     }
-    out.par_chunks_mut(CHUNK).enumerate().for_each(|(c, chunk)| {
-        let base = c * CHUNK;
-        chunk.iter_mut().enumerate().for_each(|(i, o)| *o = f(base + i));
-    });
+    out.par_chunks_mut(CHUNK)
+        .enumerate()
+        .for_each(|(c, chunk)| {
+            let base = c * CHUNK;
+            chunk
+                .iter_mut()
+                .enumerate()
+                .for_each(|(i, o)| *o = f(base + i));
+        });
 }
 
 /// Runs `f(row_index, row)` over consecutive rows of `row_len` elements, in parallel when the
@@ -29,7 +34,9 @@ pub fn for_each_row<T: Float>(out: &mut [T], row_len: usize, f: impl Fn(usize, &
         return;
     }
     if out.len() <= CHUNK {
-        out.chunks_mut(row_len).enumerate().for_each(|(r, row)| f(r, row));
+        out.chunks_mut(row_len)
+            .enumerate()
+            .for_each(|(r, row)| f(r, row));
     } else {
         let rows_per_task = (CHUNK / row_len).max(1);
         out.par_chunks_mut(rows_per_task * row_len)

@@ -15,7 +15,9 @@ pub fn rng(seed: u64) -> SeededRng {
 /// Uniform samples in `[lo, hi)`, drawn sequentially so that the result depends only on the seed.
 pub fn uniform<T: Float>(shape: &[usize], lo: f64, hi: f64, rng: &mut SeededRng) -> Tensor<T> {
     let n = super::shape::numel(shape);
-    let data = (0..n).map(|_| T::from_f64_lossy(rng.gen_range(lo..hi))).collect();
+    let data = (0..n)
+        .map(|_| T::from_f64_lossy(rng.gen_range(lo..hi)))
+        .collect();
     Tensor::new(shape, data)
 }
 

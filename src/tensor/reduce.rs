@@ -29,11 +29,22 @@ fn runs<T: Float>(x: &Tensor<T>, axes: &[usize]) -> (Tensor<T>, usize) {
     let perm: Vec<usize> = kept.chain(axes.iter().copied()).collect();
     let run = axes.iter().map(|&a| x.shape()[a]).product();
     let trailing = perm.iter().enumerate().all(|(i, &p)| i == p);
-    (if trailing { x.clone() } else { permute(x, &perm) }, run)
+    (
+        if trailing {
+            x.clone()
+        } else {
+            permute(x, &perm)
+        },
+        run,
+    )
 }
 
 /// Applies `reduce_run` to the run of every output; result has the `keepdim = true` shape.
-fn reduce_runs<T: Float>(x: &Tensor<T>, axes: &[usize], reduce_run: impl Fn(&[T]) -> T + Sync) -> Tensor<T> {
+fn reduce_runs<T: Float>(
+    x: &Tensor<T>,
+    axes: &[usize],
+    reduce_run: impl Fn(&[T]) -> T + Sync,
+) -> Tensor<T> {
     let (arranged, run) = runs(x, axes);
     let shape = reduced_shape(x.shape(), axes, true);
     let data: Vec<T> = if run == 0 {
@@ -68,7 +79,10 @@ pub fn max_axes<T: Float>(x: &Tensor<T>, axes: &[usize]) -> (Tensor<T>, Vec<usiz
             (vals[best], pos[best] as usize)
         })
         .unzip();
-    (Tensor::new(&reduced_shape(x.shape(), axes, true), maxima), argmax)
+    (
+        Tensor::new(&reduced_shape(x.shape(), axes, true), maxima),
+        argmax,
+    )
 }
 
 /// Softmax along `axis`: `exp(x - max) / Σ exp(x - max)`.
@@ -85,7 +99,10 @@ pub fn softmax<T: Float>(x: &Tensor<T>, axis: usize) -> Tensor<T> {
 pub fn log_softmax<T: Float>(x: &Tensor<T>, axis: usize) -> Tensor<T> {
     along_axis(x, axis, |lane| {
         let max = lane.iter().fold(T::neg_infinity(), |m, &v| m.max(v));
-        let log_total = lane.iter().fold(T::zero(), |s, &v| s + (v - max).exp()).ln();
+        let log_total = lane
+            .iter()
+            .fold(T::zero(), |s, &v| s + (v - max).exp())
+            .ln();
         lane.iter_mut().for_each(|v| *v = *v - max - log_total);
     })
 }

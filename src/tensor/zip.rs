@@ -6,12 +6,20 @@ use super::shape::{broadcast_shapes, broadcast_strides};
 use super::{reduce, Float, Tensor};
 
 /// `out[idx] = f(a[idx], b[idx])` over the broadcast shape of `a` and `b`.
-pub fn broadcast_zip<T: Float>(op: &str, a: &Tensor<T>, b: &Tensor<T>, f: impl Fn(T, T) -> T + Sync) -> Tensor<T> {
+pub fn broadcast_zip<T: Float>(
+    op: &str,
+    a: &Tensor<T>,
+    b: &Tensor<T>,
+    f: impl Fn(T, T) -> T + Sync,
+) -> Tensor<T> {
     if a.shape() == b.shape() {
         return a.zip_same(b, op, f);
     }
     let shape = broadcast_shapes(op, a.shape(), b.shape());
-    let (sa, sb) = (broadcast_strides(a.shape(), &shape), broadcast_strides(b.shape(), &shape));
+    let (sa, sb) = (
+        broadcast_strides(a.shape(), &shape),
+        broadcast_strides(b.shape(), &shape),
+    );
     let mut out = Tensor::zeros(&shape);
     let Some((&last, outer_dims)) = shape.split_last() else {
         out.data_mut()[0] = f(a.data()[0], b.data()[0]);

@@ -7,7 +7,10 @@ use crate::tensor::{lit, Float};
 impl<T: Float> Var<T> {
     /// `max(x, 0)`; the gradient passes where `y > 0`.
     pub fn relu(&self) -> Var<T> {
-        self.pointwise_from_output(|x| x.max(T::zero()), |y| if y > T::zero() { T::one() } else { T::zero() })
+        self.pointwise_from_output(
+            |x| x.max(T::zero()),
+            |y| if y > T::zero() { T::one() } else { T::zero() },
+        )
     }
 
     /// `x` for `x > 0`, else `slope·x` (PyTorch's default slope is 0.01).
@@ -29,17 +32,24 @@ impl<T: Float> Var<T> {
     /// Exact GELU `x·Φ(x) = x/2·(1 + erf(x/√2))`; `dy/dx = Φ(x) + x·φ(x)`.
     pub fn gelu(&self) -> Var<T> {
         let inv_sqrt2: T = lit(std::f64::consts::FRAC_1_SQRT_2);
-        let inv_sqrt_2pi: T = lit(0.5 * std::f64::consts::FRAC_2_SQRT_PI * std::f64::consts::FRAC_1_SQRT_2);
+        let inv_sqrt_2pi: T =
+            lit(0.5 * std::f64::consts::FRAC_2_SQRT_PI * std::f64::consts::FRAC_1_SQRT_2);
         let half: T = lit(0.5);
         let cdf = move |x: T| half * (T::one() + (x * inv_sqrt2).erf());
-        self.pointwise_from_input(move |x| x * cdf(x), move |x| cdf(x) + x * inv_sqrt_2pi * (-half * x * x).exp())
+        self.pointwise_from_input(
+            move |x| x * cdf(x),
+            move |x| cdf(x) + x * inv_sqrt_2pi * (-half * x * x).exp(),
+        )
     }
 
     /// `ln(1 + eˣ)`, linear above PyTorch's threshold 20; `dy/dx = σ(x)`.
     pub fn softplus(&self) -> Var<T> {
         let threshold: T = lit(20.0);
         let f = move |x: T| if x > threshold { x } else { x.exp().ln_1p() };
-        self.pointwise_from_input(f, move |x| if x > threshold { T::one() } else { sigmoid(x) })
+        self.pointwise_from_input(
+            f,
+            move |x| if x > threshold { T::one() } else { sigmoid(x) },
+        )
     }
 
     /// Eq. (6), SMISH: `x·tanh(ln(1 + σ(x)))`.

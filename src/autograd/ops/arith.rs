@@ -14,7 +14,10 @@ impl<T: Float> Var<T> {
         let value = broadcast_zip("add", self.value(), other.value(), |a, b| a + b);
         let (sa, sb) = (self.shape().to_vec(), other.shape().to_vec());
         Var::from_op(value, &[self, other], move |g, need| {
-            vec![need[0].then(|| sum_to_shape(g, &sa)), need[1].then(|| sum_to_shape(g, &sb))]
+            vec![
+                need[0].then(|| sum_to_shape(g, &sa)),
+                need[1].then(|| sum_to_shape(g, &sb)),
+            ]
         })
     }
 
@@ -23,7 +26,10 @@ impl<T: Float> Var<T> {
         let value = broadcast_zip("sub", self.value(), other.value(), |a, b| a - b);
         let (sa, sb) = (self.shape().to_vec(), other.shape().to_vec());
         Var::from_op(value, &[self, other], move |g, need| {
-            vec![need[0].then(|| sum_to_shape(g, &sa)), need[1].then(|| sum_to_shape(&g.map(|v| -v), &sb))]
+            vec![
+                need[0].then(|| sum_to_shape(g, &sa)),
+                need[1].then(|| sum_to_shape(&g.map(|v| -v), &sb)),
+            ]
         })
     }
 
@@ -33,8 +39,10 @@ impl<T: Float> Var<T> {
         let (a, b) = (self.shared(), other.shared());
         Var::from_op(value, &[self, other], move |g, need| {
             vec![
-                need[0].then(|| sum_to_shape(&broadcast_zip("mul", g, &b, |g, b| g * b), a.shape())),
-                need[1].then(|| sum_to_shape(&broadcast_zip("mul", g, &a, |g, a| g * a), b.shape())),
+                need[0]
+                    .then(|| sum_to_shape(&broadcast_zip("mul", g, &b, |g, b| g * b), a.shape())),
+                need[1]
+                    .then(|| sum_to_shape(&broadcast_zip("mul", g, &a, |g, a| g * a), b.shape())),
             ]
         })
     }
@@ -44,10 +52,14 @@ impl<T: Float> Var<T> {
         let value = broadcast_zip("div", self.value(), other.value(), |a, b| a / b);
         let (a, b) = (self.shared(), other.shared());
         Var::from_op(value, &[self, other], move |g, need| {
-            let ga = need[0].then(|| sum_to_shape(&broadcast_zip("div", g, &b, |g, b| g / b), a.shape()));
+            let ga = need[0]
+                .then(|| sum_to_shape(&broadcast_zip("div", g, &b, |g, b| g / b), a.shape()));
             let gb = need[1].then(|| {
                 let a_over_b2 = broadcast_zip("div", &a, &b, |a, b| a / (b * b));
-                sum_to_shape(&broadcast_zip("div", g, &a_over_b2, |g, q| -g * q), b.shape())
+                sum_to_shape(
+                    &broadcast_zip("div", g, &a_over_b2, |g, q| -g * q),
+                    b.shape(),
+                )
             });
             vec![ga, gb]
         })

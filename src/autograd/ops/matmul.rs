@@ -21,7 +21,11 @@ struct Batches {
 impl Batches {
     fn new(a_batch: &[usize], b_batch: &[usize]) -> Self {
         let shape = broadcast_shapes("matmul", a_batch, b_batch);
-        Self { of_a: operand_batches(a_batch, &shape), of_b: operand_batches(b_batch, &shape), shape }
+        Self {
+            of_a: operand_batches(a_batch, &shape),
+            of_b: operand_batches(b_batch, &shape),
+            shape,
+        }
     }
 }
 
@@ -56,7 +60,11 @@ impl<T: Float> Var<T> {
         let (a_batch, m, k) = matrix_dims("matmul", a.shape());
         let (b_batch, k2, n) = matrix_dims("matmul", b.shape());
         if k != k2 {
-            panic!("matmul: shapes {:?} and {:?} have inner dimensions {k} and {k2}", a.shape(), b.shape());
+            panic!(
+                "matmul: shapes {:?} and {:?} have inner dimensions {k} and {k2}",
+                a.shape(),
+                b.shape()
+            );
         }
         let batches = Batches::new(a_batch, b_batch);
         let mut shape = batches.shape.clone();
@@ -64,11 +72,14 @@ impl<T: Float> Var<T> {
         let mut out = Tensor::zeros(&shape);
         if m * n > 0 {
             let (a, b) = (a.data(), b.data());
-            out.data_mut().par_chunks_mut(m * n).enumerate().for_each(|(i, c)| {
-                let a_i = MatRef::row_major(&a[batches.of_a[i] * m * k..], m, k);
-                let b_i = MatRef::row_major(&b[batches.of_b[i] * k * n..], k, n);
-                gemm(a_i, b_i, c, false);
-            });
+            out.data_mut()
+                .par_chunks_mut(m * n)
+                .enumerate()
+                .for_each(|(i, c)| {
+                    let a_i = MatRef::row_major(&a[batches.of_a[i] * m * k..], m, k);
+                    let b_i = MatRef::row_major(&b[batches.of_b[i] * k * n..], k, n);
+                    gemm(a_i, b_i, c, false);
+                });
         }
         Var::from_op(out, &[self, other], move |g, need| {
             let (a_data, b_data) = (a.data(), b.data());
@@ -109,8 +120,11 @@ fn accumulate_batches<T: Float>(
     for (i, &of) in operand_batch_of.iter().enumerate() {
         readers[of].push(i);
     }
-    grad.data_mut().par_chunks_mut(block).zip(&readers).for_each(|(dst, batches)| {
-        batches.iter().for_each(|&i| add(i, dst));
-    });
+    grad.data_mut()
+        .par_chunks_mut(block)
+        .zip(&readers)
+        .for_each(|(dst, batches)| {
+            batches.iter().for_each(|&i| add(i, dst));
+        });
     grad
 }

@@ -16,7 +16,8 @@ impl<T: Float> Var<T> {
         let axes = normalize_axes("sum", axes, self.shape().len());
         let in_shape = self.shape().to_vec();
         let kept = reduced_shape(&in_shape, &axes, true);
-        let value = sum_axes(self.value(), &axes).reshaped(&reduced_shape(&in_shape, &axes, keepdim));
+        let value =
+            sum_axes(self.value(), &axes).reshaped(&reduced_shape(&in_shape, &axes, keepdim));
         Var::from_op(value, &[self], move |g, _| {
             vec![Some(broadcast_to(&g.clone().reshaped(&kept), &in_shape))]
         })
@@ -26,7 +27,11 @@ impl<T: Float> Var<T> {
     pub fn mean(&self, axes: &[isize], keepdim: bool) -> Var<T> {
         let normalized = normalize_axes("mean", axes, self.shape().len());
         let count: usize = normalized.iter().map(|&a| self.shape()[a]).product();
-        self.sum(axes, keepdim).mul_scalar(T::from_usize(count).expect("count fits the float type").recip())
+        self.sum(axes, keepdim).mul_scalar(
+            T::from_usize(count)
+                .expect("count fits the float type")
+                .recip(),
+        )
     }
 
     /// Sum of all elements, as a 0-d tensor.

@@ -14,20 +14,27 @@ impl<T: Float> Var<T> {
         }
         let in_shape = self.shape().to_vec();
         let value = self.value().clone().reshaped(shape);
-        Var::from_op(value, &[self], move |g, _| vec![Some(g.clone().reshaped(&in_shape))])
+        Var::from_op(value, &[self], move |g, _| {
+            vec![Some(g.clone().reshaped(&in_shape))]
+        })
     }
 
     /// Reorders axes: output axis `a` is input axis `perm[a]`. Backward: the inverse permutation.
     pub fn permute(&self, perm: &[usize]) -> Var<T> {
         let inverse = inverse_permutation(perm);
         let value = layout::permute(self.value(), perm);
-        Var::from_op(value, &[self], move |g, _| vec![Some(layout::permute(g, &inverse))])
+        Var::from_op(value, &[self], move |g, _| {
+            vec![Some(layout::permute(g, &inverse))]
+        })
     }
 
     /// Swaps two axes (negative counts from the end).
     pub fn transpose(&self, a: isize, b: isize) -> Var<T> {
         let ndim = self.shape().len();
-        let (a, b) = (normalize_axis("transpose", a, ndim), normalize_axis("transpose", b, ndim));
+        let (a, b) = (
+            normalize_axis("transpose", a, ndim),
+            normalize_axis("transpose", b, ndim),
+        );
         let mut perm: Vec<usize> = (0..ndim).collect();
         perm.swap(a, b);
         self.permute(&perm)
@@ -40,8 +47,14 @@ impl<T: Float> Var<T> {
         let values: Vec<&Tensor<T>> = parts.iter().map(|p| p.value()).collect();
         let sizes: Vec<usize> = parts.iter().map(|p| p.shape()[axis]).collect();
         Var::from_op(layout::concat(&values, axis), parts, move |g, need| {
-            let starts = sizes.iter().scan(0, |at, &len| Some(std::mem::replace(at, *at + len)));
-            starts.zip(&sizes).zip(need).map(|((s, &len), &n)| n.then(|| layout::narrow(g, axis, s, len))).collect()
+            let starts = sizes
+                .iter()
+                .scan(0, |at, &len| Some(std::mem::replace(at, *at + len)));
+            starts
+                .zip(&sizes)
+                .zip(need)
+                .map(|((s, &len), &n)| n.then(|| layout::narrow(g, axis, s, len)))
+                .collect()
         })
     }
 
@@ -52,8 +65,15 @@ impl<T: Float> Var<T> {
         let value = layout::narrow(self.value(), axis, start, len);
         let ndim = self.shape().len();
         Var::from_op(value, &[self], move |g, _| {
-            let pads: Vec<(usize, usize)> =
-                (0..ndim).map(|a| if a == axis { (start, full - start - len) } else { (0, 0) }).collect();
+            let pads: Vec<(usize, usize)> = (0..ndim)
+                .map(|a| {
+                    if a == axis {
+                        (start, full - start - len)
+                    } else {
+                        (0, 0)
+                    }
+                })
+                .collect();
             vec![Some(layout::pad(g, &pads, T::zero()))]
         })
     }
@@ -62,7 +82,10 @@ impl<T: Float> Var<T> {
     pub fn split(&self, sizes: &[usize], axis: isize) -> Vec<Var<T>> {
         let resolved = normalize_axis("split", axis, self.shape().len());
         if sizes.iter().sum::<usize>() != self.shape()[resolved] {
-            panic!("split: sizes {sizes:?} do not add up to axis {resolved} of shape {:?}", self.shape());
+            panic!(
+                "split: sizes {sizes:?} do not add up to axis {resolved} of shape {:?}",
+                self.shape()
+            );
         }
         let mut start = 0;
         sizes
@@ -79,7 +102,9 @@ impl<T: Float> Var<T> {
     pub fn pad(&self, pads: &[(usize, usize)], value: T) -> Var<T> {
         let out = layout::pad(self.value(), pads, value);
         let pads = pads.to_vec();
-        Var::from_op(out, &[self], move |g, _| vec![Some(layout::unpad(g, &pads))])
+        Var::from_op(out, &[self], move |g, _| {
+            vec![Some(layout::unpad(g, &pads))]
+        })
     }
 
     /// Slices `indices` of `axis`, in order (`torch.index_select`). Backward: index-add.
@@ -87,7 +112,9 @@ impl<T: Float> Var<T> {
         let axis = normalize_axis("index_select", axis, self.shape().len());
         let value = layout::index_select(self.value(), axis, indices);
         let (in_shape, indices) = (self.shape().to_vec(), indices.to_vec());
-        Var::from_op(value, &[self], move |g, _| vec![Some(layout::index_add(g, &in_shape, axis, &indices))])
+        Var::from_op(value, &[self], move |g, _| {
+            vec![Some(layout::index_add(g, &in_shape, axis, &indices))]
+        })
     }
 
     /// `torch.gather` along `axis` with an index of shape `index_shape` (row-major `index`).
@@ -96,6 +123,8 @@ impl<T: Float> Var<T> {
         let axis = normalize_axis("gather", axis, self.shape().len());
         let value = layout::gather(self.value(), axis, index, index_shape);
         let (in_shape, index) = (self.shape().to_vec(), index.to_vec());
-        Var::from_op(value, &[self], move |g, _| vec![Some(layout::scatter_add(g, &in_shape, axis, &index))])
+        Var::from_op(value, &[self], move |g, _| {
+            vec![Some(layout::scatter_add(g, &in_shape, axis, &index))]
+        })
     }
 }

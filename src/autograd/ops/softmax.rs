@@ -18,7 +18,9 @@ impl<T: Float> Var<T> {
         Var::from_op(y, &[self], move |g, _| {
             let gx = along_axis_zip(g, &saved, axis, |g, y, out| {
                 let dot = g.iter().zip(y).fold(T::zero(), |s, (&g, &y)| s + g * y);
-                out.iter_mut().zip(g.iter().zip(y)).for_each(|(o, (&g, &y))| *o = y * (g - dot));
+                out.iter_mut()
+                    .zip(g.iter().zip(y))
+                    .for_each(|(o, (&g, &y))| *o = y * (g - dot));
             });
             vec![Some(gx)]
         })
@@ -32,7 +34,9 @@ impl<T: Float> Var<T> {
         Var::from_op(y, &[self], move |g, _| {
             let gx = along_axis_zip(g, &saved, axis, |g, y, out| {
                 let total = g.iter().fold(T::zero(), |s, &g| s + g);
-                out.iter_mut().zip(g.iter().zip(y)).for_each(|(o, (&g, &y))| *o = g - y.exp() * total);
+                out.iter_mut()
+                    .zip(g.iter().zip(y))
+                    .for_each(|(o, (&g, &y))| *o = g - y.exp() * total);
             });
             vec![Some(gx)]
         })

@@ -13,7 +13,9 @@ impl<T: Float> Var<T> {
         df: impl Fn(T) -> T + Sync + 'static,
     ) -> Var<T> {
         let x = self.shared();
-        Var::from_op(self.value().map(f), &[self], move |g, _| vec![Some(g.zip_same(&x, "pointwise", |g, x| g * df(x)))])
+        Var::from_op(self.value().map(f), &[self], move |g, _| {
+            vec![Some(g.zip_same(&x, "pointwise", |g, x| g * df(x)))]
+        })
     }
 
     /// `y = f(x)` elementwise, with `dy/dx = df(y)`: the backward saves the output.
@@ -57,7 +59,13 @@ impl<T: Float> Var<T> {
     /// `min(max(x, lo), hi)`; the gradient passes where `lo ≤ x ≤ hi` (as PyTorch).
     pub fn clamp(&self, lo: T, hi: T) -> Var<T> {
         assert!(lo <= hi, "clamp: lower bound {lo} exceeds upper bound {hi}");
-        let inside = move |x: T| if x >= lo && x <= hi { T::one() } else { T::zero() };
+        let inside = move |x: T| {
+            if x >= lo && x <= hi {
+                T::one()
+            } else {
+                T::zero()
+            }
+        };
         self.pointwise_from_input(move |x| x.max(lo).min(hi), inside)
     }
 }
