@@ -5,6 +5,16 @@
 
 use super::Float;
 
+#[cfg(target_arch = "x86_64")]
+mod avx512;
+#[cfg(target_arch = "x86_64")]
+mod driver;
+mod fallback;
+#[cfg(target_arch = "x86_64")]
+mod pack;
+#[cfg(test)]
+mod tests;
+
 /// A read-only strided matrix view: element `(i, j)` is `data[i * row_stride + j * col_stride]`.
 /// A transpose is the same data with the strides swapped.
 #[derive(Clone, Copy, Debug)]
@@ -71,35 +81,20 @@ pub fn gemm<T: Float>(a: MatRef<T>, b: MatRef<T>, c: &mut [T], accumulate: bool)
     T::gemm(a, b, c, accumulate)
 }
 
-macro_rules! impl_gemm_matrixmultiply {
-    ($t:ty, $kernel:path) => {
+macro_rules! impl_gemm {
+    ($t:ty, $fallback:path) => {
         impl Gemm for $t {
             fn gemm(a: MatRef<Self>, b: MatRef<Self>, c: &mut [Self], accumulate: bool) {
-                let beta = if accumulate { 1.0 } else { 0.0 };
-                // SAFETY: the views address only elements inside their slices (checked by the
-                // callers' shapes) and `c` holds `a.rows * b.cols` elements with row stride `b.cols`.
-                unsafe {
-                    $kernel(
-                        a.rows,
-                        a.cols,
-                        b.cols,
-                        1.0,
-                        a.data.as_ptr(),
-                        a.row_stride as isize,
-                        a.col_stride as isize,
-                        b.data.as_ptr(),
-                        b.row_stride as isize,
-                        b.col_stride as isize,
-                        beta,
-                        c.as_mut_ptr(),
-                        b.cols as isize,
-                        1,
-                    )
+                #[cfg(target_arch = "x86_64")]
+                if is_x86_feature_detected!("avx512f") {
+                    // SAFETY: AVX-512F was detected at run time.
+                    return unsafe { driver::gemm(a, b, c, accumulate) };
                 }
+                $fallback(a, b, c, accumulate)
             }
         }
     };
 }
 
-impl_gemm_matrixmultiply!(f32, matrixmultiply::sgemm);
-impl_gemm_matrixmultiply!(f64, matrixmultiply::dgemm);
+impl_gemm!(f32, fallback::sgemm);
+impl_gemm!(f64, fallback::dgemm);

@@ -5,7 +5,7 @@
 //! micro-kernel step `p` reads `width` consecutive values. Columns past the operand's edge are
 //! zero, so the kernel can always run at full width and mask only its stores.
 
-use super::Element;
+use super::driver::Element;
 use std::cell::Cell;
 
 /// Copies `kc × width` values into `dst` as a panel: `dst[p * width + x] = src[off + p * s_k +
