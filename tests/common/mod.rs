@@ -1,6 +1,11 @@
 //! Helpers shared by the integration tests.
 
+#![allow(dead_code)] // each test binary uses a different subset
+
 use dmio::check::cases::{all_cases, OpCase};
+use dmio::check::default_fixture_dir;
+use dmio::check::fixtures::{compare_fixture, tolerances};
+use dmio::check::gradcheck::{gradcheck, GRADCHECK_TOLERANCE};
 use dmio::tensor::Float;
 
 /// The registered case called `name`; panics if there is none.
@@ -20,41 +25,68 @@ pub fn with_threads<R: Send>(threads: usize, f: impl FnOnce() -> R + Send) -> R 
         .install(f)
 }
 
-/// Lists one test per registered case: `per_case_tests!(check_fn; add, sub, ...)` expands to a
-/// `#[test] fn add() { check_fn("add") }` for each name, and a test that the list is the registry.
+/// The case against central finite differences in f64, on two seeds.
+/// Tolerance: `GRADCHECK_TOLERANCE` = 1e-7 (error model in `check::gradcheck`).
+pub fn check_gradient(name: &str) {
+    let case = case::<f64>(name);
+    for seed in [1, 2] {
+        let result = gradcheck(&case, seed);
+        assert!(
+            result.max_error <= GRADCHECK_TOLERANCE,
+            "{name} (seed {seed}): gradient error {:.3e} over {} elements exceeds {GRADCHECK_TOLERANCE:e}",
+            result.max_error,
+            result.elements
+        );
+    }
+}
+
+/// The case against its PyTorch fixture in f32 and f64, on torch's inputs and upstream gradient.
+/// Tolerances (`check::fixtures::tolerances`): f32 forward 1e-5 and gradients 1e-4 relative to the
+/// largest magnitude; f64 1e-10.
+pub fn check_fixture(name: &str) {
+    compare_in::<f32>(name);
+    compare_in::<f64>(name);
+}
+
+fn compare_in<T: Float>(name: &str) {
+    let result = compare_fixture(&case::<T>(name), &default_fixture_dir())
+        .unwrap_or_else(|e| panic!("{name} ({}): {e}", T::NAME));
+    let (fwd_tol, grad_tol) = tolerances::<T>();
+    assert!(
+        result.forward_error <= fwd_tol && result.grad_error <= grad_tol,
+        "{name} ({}) vs torch {}: forward error {:.3e} (tol {fwd_tol:e}), gradient error {:.3e} (tol {grad_tol:e})",
+        T::NAME,
+        result.torch_version,
+        result.forward_error,
+        result.grad_error
+    );
+}
+
+/// For one family of cases, `op_case_tests!(family_fn; add, sub, ...)` makes a module per name
+/// with two tests, `gradcheck` and `torch_fixture`, plus a test that the list is the family.
 #[macro_export]
-macro_rules! per_case_tests {
-    ($check:path; $($name:ident),+ $(,)?) => {
+macro_rules! op_case_tests {
+    ($family:path; $($name:ident),+ $(,)?) => {
         $(
-            #[test]
-            fn $name() {
-                $check(stringify!($name));
+            mod $name {
+                #[test]
+                fn gradcheck() {
+                    $crate::common::check_gradient(stringify!($name));
+                }
+
+                #[test]
+                fn torch_fixture() {
+                    $crate::common::check_fixture(stringify!($name));
+                }
             }
         )+
 
         #[test]
-        fn every_registered_case_has_a_test() {
+        fn every_case_of_the_family_has_tests() {
             let listed = [$(stringify!($name)),+];
-            let registered: Vec<&str> =
-                dmio::check::cases::all_cases::<f64>().iter().map(|c| c.name).collect();
-            assert_eq!(listed.to_vec(), registered, "the test list and the case registry differ");
+            let family: fn() -> Vec<dmio::check::cases::OpCase<f64>> = $family;
+            let registered: Vec<&str> = family().iter().map(|c| c.name).collect();
+            assert_eq!(listed.to_vec(), registered, "the test list and the case family differ");
         }
-    };
-}
-
-/// The names of all registered cases, in registry order, for `per_case_tests!`.
-#[macro_export]
-macro_rules! all_case_names {
-    ($mac:ident; $check:path) => {
-        $mac!($check;
-            add, add_broadcast, sub_broadcast, mul_broadcast, mul_scalar_tensor, div_broadcast,
-            mul_self, neg, add_scalar, mul_scalar, exp, log, sqrt, pow, abs, clamp,
-            matmul_2d, matmul_batched, matmul_broadcast, matmul_vector_like,
-            sum_axis, sum_axes_keepdim, sum_all, mean_axes, mean_keepdim, max_axis, max_axes_keepdim,
-            softmax_last, softmax_middle, log_softmax_last, log_softmax_first,
-            reshape, permute, transpose, concat, split, narrow, pad, index_select, gather,
-            relu, leaky_relu, sigmoid, tanh, gelu, softplus, softplus_wide, sigmoid_wide,
-            smish, smish_wide,
-        );
     };
 }
