@@ -5,13 +5,16 @@
 //! keeps every kernel simple and every result's memory layout obvious. Nothing here knows about
 //! gradients; the ops in `autograd` call these kernels for both passes.
 
+pub mod conv;
 mod float;
 pub mod gemm;
 pub mod io;
 pub mod layout;
+pub mod norm_pool;
 pub mod parallel;
 pub mod random;
 pub mod reduce;
+pub mod sampling;
 pub mod shape;
 pub mod zip;
 

@@ -53,12 +53,18 @@ from typing import Sequence
 import torch
 
 import basic_cases
+import conv_cases
+import norm_pool_cases
+import sampling_cases
 from fixture_lib import OPS_DIR, REPO_ROOT, configure_torch, prune, write_cases
 
 # Every section written into tests/fixtures/ops/, one module per case family of
 # src/check/cases/, in the order of `all_cases`.
 SECTIONS = [
     ("basic", basic_cases.CASES),
+    ("conv", conv_cases.CASES),
+    ("norm_pool", norm_pool_cases.CASES),
+    ("sampling", sampling_cases.CASES),
 ]
 
 

@@ -4,8 +4,11 @@
 
 mod activation;
 mod arith;
+mod conv;
 mod matmul;
+mod norm_pool;
 mod reduce;
+mod sampling;
 mod shape;
 mod softmax;
 mod unary;

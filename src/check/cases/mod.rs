@@ -6,6 +6,9 @@
 //! in families, one file each; [`all_cases`] is their concatenation in a fixed order.
 
 pub mod basic;
+pub mod conv;
+pub mod norm_pool;
+pub mod sampling;
 
 use crate::autograd::Var;
 use crate::tensor::random::{uniform, SeededRng};
@@ -90,5 +93,6 @@ pub(crate) fn case<T: Float>(
 
 /// Every op case of every family, in a fixed order.
 pub fn all_cases<T: Float>() -> Vec<OpCase<T>> {
-    basic::cases()
+    let families = [basic::cases(), conv::cases(), norm_pool::cases(), sampling::cases()];
+    families.into_iter().flatten().collect()
 }

@@ -1,0 +1,1 @@
+//! The conv ops (issue 3).

@@ -1,0 +1,1 @@
+//! The norm_pool ops (issue 3).

@@ -1,0 +1,1 @@
+//! The sampling ops (issue 3).

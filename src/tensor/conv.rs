@@ -1,0 +1,1 @@
+//! Kernels of the conv ops (issue 3).

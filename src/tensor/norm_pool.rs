@@ -1,0 +1,1 @@
+//! Kernels of the norm_pool ops (issue 3).

@@ -1,0 +1,1 @@
+//! Kernels of the sampling ops (issue 3).
