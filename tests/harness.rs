@@ -45,9 +45,8 @@ fn fixture_comparison_detects_a_wrong_op() {
 fn a_missing_fixture_is_an_error_naming_the_file() {
     let mut case = common::case::<f64>("exp");
     case.name = "no_such_case";
-    let err = compare_fixture(&case, &default_fixture_dir())
-        .err()
-        .expect("missing fixture must fail");
+    let err =
+        compare_fixture(&case, &default_fixture_dir()).expect_err("missing fixture must fail");
     assert!(
         err.to_string().contains("no_such_case.safetensors"),
         "{err}"

@@ -54,12 +54,15 @@ pub struct Input {
     pub domain: Domain,
 }
 
+/// Builds a case's output from its input values.
+pub type BuildFn<T> = Box<dyn Fn(&[Var<T>]) -> Var<T>>;
+
 /// A differentiable computation checked by finite differences and against PyTorch.
 pub struct OpCase<T: Float> {
     /// Unique name; also the fixture file's stem.
     pub name: &'static str,
     pub inputs: Vec<Input>,
-    pub build: Box<dyn Fn(&[Var<T>]) -> Var<T>>,
+    pub build: BuildFn<T>,
 }
 
 impl<T: Float> OpCase<T> {
@@ -93,6 +96,11 @@ pub(crate) fn case<T: Float>(
 
 /// Every op case of every family, in a fixed order.
 pub fn all_cases<T: Float>() -> Vec<OpCase<T>> {
-    let families = [basic::cases(), conv::cases(), norm_pool::cases(), sampling::cases()];
+    let families = [
+        basic::cases(),
+        conv::cases(),
+        norm_pool::cases(),
+        sampling::cases(),
+    ];
     families.into_iter().flatten().collect()
 }
