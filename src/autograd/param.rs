@@ -57,6 +57,13 @@ impl<T: Float> Param<T> {
         self.inner.grad.borrow().clone()
     }
 
+    /// Rewrites every element of the accumulated gradient (if any) with `f` (gradient clipping).
+    pub fn map_grad(&self, f: impl Fn(T) -> T + Sync) {
+        if let Some(grad) = self.inner.grad.borrow_mut().as_mut() {
+            *grad = grad.map(f);
+        }
+    }
+
     /// Forgets the accumulated gradient.
     pub fn zero_grad(&self) {
         *self.inner.grad.borrow_mut() = None;

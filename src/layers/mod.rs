@@ -1,1 +1,5 @@
-//! Modules with named parameters, built only from differentiable ops (issue 4).
+//! Modules with named parameters, built only from differentiable ops, and what trains them:
+//! the AdamW optimiser, gradient clipping and the learning-rate schedule.
+
+pub mod optim;
+pub mod schedule;
