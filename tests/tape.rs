@@ -156,3 +156,61 @@ fn a_corrupt_safetensors_file_is_an_error_naming_the_file() {
     std::fs::remove_file(&path).unwrap();
     assert!(err.to_string().contains("dmio-corrupt"), "{err}");
 }
+
+#[test]
+fn safetensors_round_trip_is_bit_exact_and_deterministic() {
+    use dmio::tensor::io::{write_safetensors, SafetensorsFile};
+    let dir = std::env::temp_dir().join(format!("dmio-io-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (a, b) = (
+        Tensor::<f32>::from_fn(&[2, 3], |i| i as f32 / 7.0),
+        Tensor::<f32>::scalar(-0.0),
+    );
+    let meta = [
+        ("format".to_string(), "pt".to_string()),
+        ("b".into(), "2".into()),
+    ]
+    .into_iter()
+    .collect();
+    let (p, q) = (dir.join("x.safetensors"), dir.join("y.safetensors"));
+    write_safetensors(&p, &[("w", &a), ("a.b", &b)], &meta).unwrap();
+    write_safetensors(&q, &[("a.b", &b), ("w", &a)], &meta).unwrap();
+    assert_eq!(
+        std::fs::read(&p).unwrap(),
+        std::fs::read(&q).unwrap(),
+        "order of arguments must not matter"
+    );
+    let file = SafetensorsFile::open(&p).unwrap();
+    let back = file.tensor::<f32>("w").unwrap();
+    assert_eq!(back.shape(), a.shape());
+    assert!(back
+        .data()
+        .iter()
+        .zip(a.data())
+        .all(|(x, y)| x.to_bits() == y.to_bits()));
+    assert_eq!(
+        file.tensor::<f32>("a.b").unwrap().item().to_bits(),
+        (-0.0f32).to_bits()
+    );
+    assert_eq!(file.metadata().unwrap(), meta);
+    let err = file.tensor::<f64>("w").unwrap_err();
+    assert!(err.to_string().contains("expected f64"), "{err}");
+    let leftovers: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().contains(".tmp-"))
+        .collect();
+    assert!(leftovers.is_empty(), "temporary files left behind");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn writing_into_a_missing_directory_is_an_error_and_leaves_nothing() {
+    let path = std::env::temp_dir()
+        .join("dmio-no-such-dir-xyz")
+        .join("w.safetensors");
+    let err =
+        dmio::tensor::io::write_safetensors::<f32>(&path, &[], &Default::default()).unwrap_err();
+    assert!(err.to_string().contains("dmio-no-such-dir-xyz"), "{err}");
+    assert!(!path.exists());
+}

@@ -1,4 +1,4 @@
-//! Reading tensors from safetensors files, with errors that name the file and the tensor.
+//! Reading and writing tensors as safetensors files, with errors that name the file and the tensor.
 
 use super::{Float, Tensor, TensorError};
 use safetensors::SafeTensors;
@@ -56,4 +56,77 @@ impl SafetensorsFile {
         Tensor::try_new(view.shape(), T::from_le_bytes_slice(view.data()))
             .map_err(|e| TensorError(format!("{}: tensor {name:?}: {e}", self.path)))
     }
+}
+
+/// Writes named tensors as a safetensors file, byte-for-byte deterministic: the header lists the
+/// metadata and the tensors in sorted name order (JSON objects with sorted keys), and the data
+/// follows in the same order. The file appears atomically: it is written to a temporary file in
+/// the same directory, flushed to disk, and renamed over `path`, so a crash never leaves a
+/// half-written file.
+pub fn write_safetensors<T: Float>(
+    path: impl AsRef<Path>,
+    tensors: &[(&str, &Tensor<T>)],
+    metadata: &BTreeMap<String, String>,
+) -> Result<(), TensorError> {
+    let path = path.as_ref();
+    let bytes = encode_safetensors(tensors, metadata)?;
+    let shown = path.display();
+    let tmp = path.with_file_name(format!(
+        ".{}.tmp-{}",
+        path.file_name()
+            .map(|n| n.to_string_lossy())
+            .unwrap_or_default(),
+        std::process::id()
+    ));
+    let write = || -> std::io::Result<()> {
+        use std::io::Write;
+        let mut file = std::fs::File::create(&tmp)?;
+        file.write_all(&bytes)?;
+        file.sync_all()?;
+        std::fs::rename(&tmp, path)
+    };
+    write().map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        TensorError(format!("{shown}: cannot write: {e}"))
+    })
+}
+
+/// The safetensors encoding: u64 little-endian header length, the JSON header padded with spaces
+/// to a multiple of 8, then the little-endian data of each tensor.
+fn encode_safetensors<T: Float>(
+    tensors: &[(&str, &Tensor<T>)],
+    metadata: &BTreeMap<String, String>,
+) -> Result<Vec<u8>, TensorError> {
+    let mut sorted: Vec<&(&str, &Tensor<T>)> = tensors.iter().collect();
+    sorted.sort_by_key(|(name, _)| *name);
+    if let Some(pair) = sorted.windows(2).find(|w| w[0].0 == w[1].0) {
+        return Err(TensorError(format!(
+            "tensor name {:?} appears twice",
+            pair[0].0
+        )));
+    }
+    let dtype = match T::NAME {
+        "f32" => "F32",
+        _ => "F64",
+    };
+    let mut header = serde_json::Map::new();
+    if !metadata.is_empty() {
+        header.insert("__metadata__".into(), serde_json::json!(metadata));
+    }
+    let mut data = Vec::new();
+    for (name, tensor) in &sorted {
+        let bytes = T::to_le_bytes_vec(tensor.data());
+        let offsets = [data.len(), data.len() + bytes.len()];
+        header.insert(
+            name.to_string(),
+            serde_json::json!({"dtype": dtype, "shape": tensor.shape(), "data_offsets": offsets}),
+        );
+        data.extend(bytes);
+    }
+    let mut head = serde_json::to_vec(&header).map_err(|e| TensorError(format!("header: {e}")))?;
+    head.resize(head.len().div_ceil(8) * 8, b' ');
+    let mut out = (head.len() as u64).to_le_bytes().to_vec();
+    out.extend(head);
+    out.extend(data);
+    Ok(out)
 }
