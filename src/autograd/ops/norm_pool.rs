@@ -1,1 +1,0 @@
-//! The norm_pool ops (issue 3).

@@ -1,1 +1,0 @@
-//! Kernels of the norm_pool ops (issue 3).
