@@ -26,7 +26,65 @@ macro_rules! dispatch {
 macro_rules! kernel {
     ($t:ty, $kc:expr, lanes = $l:expr, mask = $mask:ty, zero = $zero:ident, load = $load:ident,
      set1 = $set1:ident, fmadd = $fmadd:ident, add = $add:ident, maskz_load = $mload:ident,
-     mask_store = $mstore:ident) => {
+     mask_store = $mstore:ident, vector = $v:ty, index = $idx:ty, permute2 = $perm:ident,
+     stages = [$($d:literal),*]) => {
+        /// One stage of the in-register `$l × $l` transpose: swaps bit `log2(D)` of the row
+        /// index with the same bit of the lane index, i.e. rows `i` and `i + D` (bit clear in
+        /// `i`) trade their off-diagonal lanes. The stages for `D = 1, 2, 4, ...` together
+        /// transpose the block, in any order.
+        #[target_feature(enable = "avx512f")]
+        #[inline]
+        fn swap_stage<const D: usize>(r: &mut [$v; $l]) {
+            let lo: [$idx; $l] = std::array::from_fn(|l| (if l & D == 0 { l } else { $l + l - D }) as $idx);
+            let hi: [$idx; $l] = std::array::from_fn(|l| (if l & D == 0 { l + D } else { $l + l }) as $idx);
+            // SAFETY: each index array is exactly one 64-byte vector.
+            let (lo, hi) = unsafe { (_mm512_loadu_si512(lo.as_ptr().cast()), _mm512_loadu_si512(hi.as_ptr().cast())) };
+            for i in 0..$l {
+                if i & D == 0 {
+                    let (a, b) = (r[i], r[i + D]);
+                    r[i] = $perm(a, lo, b);
+                    r[i + D] = $perm(a, hi, b);
+                }
+            }
+        }
+
+        /// `dst[p * width + x] = src[x * ld + p]` for `p < kc`, `x < w`, and `0` for
+        /// `w <= x < width`: a transposing copy, `$l × $l` blocks at a time, each loaded as
+        /// `$l` rows, transposed in registers and stored as `$l` rows.
+        ///
+        /// # Safety
+        /// AVX-512F must be available, `w >= 1`; `src` must address `kc` values at each of
+        /// `x * ld`, `x < w`, and `dst` `kc * width` writable values.
+        #[target_feature(enable = "avx512f")]
+        unsafe fn transpose_pack(src: *const $t, ld: usize, kc: usize, w: usize, width: usize, dst: *mut $t) {
+            let mask = |n: usize| ((1u32 << n) - 1) as $mask;
+            for x0 in (0..width).step_by($l) {
+                let x_mask = mask($l.min(width - x0));
+                for p0 in (0..kc).step_by($l) {
+                    let steps = $l.min(kc - p0);
+                    // Rows past `w` load as zero (mask 0, from a clamped, valid address), and
+                    // steps past `kc` are not stored: fixed trip counts keep `r` in registers.
+                    for x in 0..$l.min(w.saturating_sub(x0)) {
+                        // Rows are far apart, so fetch each one well ahead (a hint; never faults).
+                        let ahead = src.wrapping_add((x0 + x) * ld + p0 + 4 * $l);
+                        _mm_prefetch::<_MM_HINT_T0>(ahead.cast());
+                    }
+                    let r: [$v; $l] = std::array::from_fn(|x| {
+                        let row_mask = if x0 + x < w { mask(steps) } else { 0 };
+                        // SAFETY: row `min(x0 + x, w - 1) < w`, values `p0..p0 + steps` of it.
+                        unsafe { $mload(row_mask, src.add((x0 + x).min(w - 1) * ld + p0)) }
+                    });
+                    let mut r = r;
+                    $(swap_stage::<$d>(&mut r);)*
+                    for (q, col) in r.iter().enumerate() {
+                        let m = if q < steps { x_mask } else { 0 };
+                        // SAFETY: step `min(p0 + q, kc - 1) < kc`, lanes `x0..width` of it.
+                        unsafe { $mstore(dst.add((p0 + q).min(kc - 1) * width + x0), m, *col) };
+                    }
+                }
+            }
+        }
+
         /// `c[i * ldc + j] (+)= Σ_p a[p * H + i] · b[p * NR + j]` for `i < H`, `j < w`.
         ///
         /// # Safety
@@ -80,6 +138,18 @@ macro_rules! kernel {
             const NR: usize = 2 * $l;
             const KC: usize = $kc;
 
+            unsafe fn pack_columns(
+                src: *const Self,
+                ld: usize,
+                kc: usize,
+                w: usize,
+                width: usize,
+                dst: *mut Self,
+            ) {
+                // SAFETY: forwarded from the caller.
+                unsafe { transpose_pack(src, ld, kc, w, width, dst) }
+            }
+
             unsafe fn micro(
                 h: usize,
                 kc: usize,
@@ -102,14 +172,42 @@ macro_rules! kernel {
 
 mod f32_kernel {
     use super::*;
-    kernel!(f32, 256, lanes = 16, mask = __mmask16, zero = _mm512_setzero_ps,
-        load = _mm512_load_ps, set1 = _mm512_set1_ps, fmadd = _mm512_fmadd_ps, add = _mm512_add_ps,
-        maskz_load = _mm512_maskz_loadu_ps, mask_store = _mm512_mask_storeu_ps);
+    kernel!(
+        f32,
+        256,
+        lanes = 16,
+        mask = __mmask16,
+        zero = _mm512_setzero_ps,
+        load = _mm512_load_ps,
+        set1 = _mm512_set1_ps,
+        fmadd = _mm512_fmadd_ps,
+        add = _mm512_add_ps,
+        maskz_load = _mm512_maskz_loadu_ps,
+        mask_store = _mm512_mask_storeu_ps,
+        vector = __m512,
+        index = i32,
+        permute2 = _mm512_permutex2var_ps,
+        stages = [1, 2, 4, 8]
+    );
 }
 
 mod f64_kernel {
     use super::*;
-    kernel!(f64, 128, lanes = 8, mask = __mmask8, zero = _mm512_setzero_pd,
-        load = _mm512_load_pd, set1 = _mm512_set1_pd, fmadd = _mm512_fmadd_pd, add = _mm512_add_pd,
-        maskz_load = _mm512_maskz_loadu_pd, mask_store = _mm512_mask_storeu_pd);
+    kernel!(
+        f64,
+        128,
+        lanes = 8,
+        mask = __mmask8,
+        zero = _mm512_setzero_pd,
+        load = _mm512_load_pd,
+        set1 = _mm512_set1_pd,
+        fmadd = _mm512_fmadd_pd,
+        add = _mm512_add_pd,
+        maskz_load = _mm512_maskz_loadu_pd,
+        mask_store = _mm512_mask_storeu_pd,
+        vector = __m512d,
+        index = i64,
+        permute2 = _mm512_permutex2var_pd,
+        stages = [1, 2, 4]
+    );
 }

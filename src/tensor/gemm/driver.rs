@@ -1,17 +1,20 @@
 //! The blocked, parallel GEMM driver around the AVX-512 micro-kernels (see the module doc of
 //! `gemm` for the blocking scheme and the determinism argument).
 
-use super::pack::{pack_panel, with_scratch, Slot};
+use super::pack::{pack_a, pack_b, Scratch, Slot};
 use super::MatRef;
 use rayon::prelude::*;
 use std::ops::Range;
 
-/// Rows of A packed together and shared by all tasks: 32 panels of 14 rows.
+/// Rows of A packed together: 32 panels of 14 rows.
 const MC: usize = 448;
-/// Depth of A packed together (a multiple of every `KC`); with `MC` it bounds the shared A
-/// buffer to 448 × 2048 elements (3.5 MiB in f32).
+/// Depth of A packed together, a multiple of every `KC` (so the `KC` blocks of the K loop start
+/// at the same multiples of `KC` whatever the blocking above them); with `MC` it bounds the
+/// packed A block to 448 × 2048 elements (3.5 MiB in f32).
 const KB: usize = 2048;
-/// Aim for at least this many tasks per block, so two threads stay balanced.
+/// Columns of B packed together per `KC` step: 2048 × 256 elements (2 MiB in f32).
+const NC: usize = 2048;
+/// Aim for at least this many tiles per step, so two threads stay balanced.
 const MIN_TASKS: usize = 8;
 /// Widest and narrowest tile of C one task owns, in `NR`-column panels.
 const MAX_TILE_PANELS: usize = 8;
@@ -20,7 +23,7 @@ const MIN_TILE_PANELS: usize = 2;
 const PAR_MIN_WORK: usize = 1 << 21;
 
 /// An element type with an AVX-512 micro-kernel (`f32` and `f64`; the trait is private to
-/// `gemm`, which keeps [`super::pack::AlignedBuf`]'s reinterpretation sound).
+/// `gemm`, which keeps `pack::AlignedBuf`'s reinterpretation of bytes as elements sound).
 pub(super) trait Element: Copy + Default + Send + Sync + 'static {
     /// Rows of A per panel (the tallest tile).
     const MR: usize;
@@ -28,6 +31,21 @@ pub(super) trait Element: Copy + Default + Send + Sync + 'static {
     const NR: usize;
     /// Depth of one block of the K loop: one micro-kernel call sums `KC` products per element.
     const KC: usize;
+
+    /// `dst[p * width + x] = src[x * ld + p]` for `p < kc`, `x < w`, and `0` for
+    /// `w <= x < width` (packing a panel whose source is contiguous along K).
+    ///
+    /// # Safety
+    /// AVX-512F must be available; `src` must address `kc` values at each of `x * ld`, `x < w`,
+    /// and `dst` `kc * width` writable values.
+    unsafe fn pack_columns(
+        src: *const Self,
+        ld: usize,
+        kc: usize,
+        w: usize,
+        width: usize,
+        dst: *mut Self,
+    );
 
     /// `c[i * ldc + j] = Σ_p a[p * h + i] · b[p * NR + j]` (or `+=` unless `overwrite`) for
     /// `i < h`, `j < w`, summing `p = 0..kc` in order in registers before touching `c`.
@@ -65,50 +83,73 @@ impl<T> SharedOut<T> {
     }
 }
 
-/// The part of an `mc`-row block of C that one task owns: A panels `rows` × B panels `cols`.
+/// `c = a·b` (or `c += a·b`) with the blocked AVX-512 kernel.
+///
+/// # Safety
+/// The CPU must support AVX-512F.
+#[target_feature(enable = "avx512f")]
+pub(super) unsafe fn gemm<T: Element>(a: MatRef<T>, b: MatRef<T>, c: &mut [T], accumulate: bool) {
+    let (m, k, n) = (a.rows, a.cols, b.cols);
+    assert!(
+        a.cols == b.rows && c.len() == m * n,
+        "gemm: operand shapes disagree"
+    );
+    if k == 0 && !accumulate {
+        c.fill(T::default());
+    }
+    let par = m * n * k >= PAR_MIN_WORK;
+    let out = SharedOut(c.as_mut_ptr());
+    let (mut a_buf, mut b_buf) = (Scratch::take(Slot::A), Scratch::take(Slot::B));
+    for ic in (0..m).step_by(MC) {
+        let mc = MC.min(m - ic);
+        for pk in (0..k).step_by(KB) {
+            let kb = KB.min(k - pk);
+            let a_pack = a_buf.slice::<T>(mc * kb);
+            // SAFETY: AVX-512F is available (our contract).
+            unsafe { pack_a(a, (ic, mc), (pk, kb), a_pack, par) };
+            for jc in (0..n).step_by(NC) {
+                let nc = NC.min(n - jc);
+                let tiles = tiles::<T>(mc, nc);
+                for p0 in (0..kb).step_by(T::KC) {
+                    let kc = T::KC.min(kb - p0);
+                    let b_pack = b_buf.slice::<T>(nc.div_ceil(T::NR) * T::NR * kc);
+                    // SAFETY: AVX-512F is available (our contract).
+                    unsafe { pack_b(b, (pk + p0, kc), (jc, nc), b_pack, par) };
+                    let step = Step {
+                        a_pack: &a_pack[p0 * mc..][..kc * mc],
+                        b_pack,
+                        kc,
+                        corner: (ic, jc),
+                        mc,
+                        nc,
+                        ldc: n,
+                        overwrite: !accumulate && pk + p0 == 0,
+                        out,
+                    };
+                    // SAFETY: AVX-512F is available (our contract); the tiles partition the
+                    // step's `mc × nc` block of C, so no two tasks write the same element.
+                    let run = |tile: &Tile| unsafe { step.run(tile) };
+                    if par && tiles.len() > 1 {
+                        tiles.par_iter().for_each(run);
+                    } else {
+                        tiles.iter().for_each(run);
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// The part of an `mc × nc` block of C that one task owns: A panels `rows` × B panels `cols`.
 struct Tile {
     rows: Range<usize>,
     cols: Range<usize>,
 }
 
-/// `c = a·b` (or `c += a·b`) with the blocked AVX-512 kernel.
-///
-/// # Safety
-/// The CPU must support AVX-512F.
-pub(super) unsafe fn gemm<T: Element>(a: MatRef<T>, b: MatRef<T>, c: &mut [T], accumulate: bool) {
-    let (m, k, n) = (a.rows, a.cols, b.cols);
-    assert!(a.cols == b.rows && c.len() == m * n, "gemm: operand shapes disagree");
-    if k == 0 && !accumulate {
-        c.fill(T::default());
-    }
-    let parallel = m * n * k >= PAR_MIN_WORK;
-    let out = SharedOut(c.as_mut_ptr());
-    for ic in (0..m).step_by(MC) {
-        let mc = MC.min(m - ic);
-        let tiles = tiles::<T>(mc, n);
-        for pk in (0..k).step_by(KB) {
-            let kb = KB.min(k - pk);
-            with_scratch(Slot::A, |buf| {
-                let a_pack = buf.slice::<T>(mc * kb);
-                pack_a(a, ic, pk, mc, a_pack, parallel);
-                let block = Block { b, a_pack, ic, mc, pk, kb, n, accumulate, out };
-                // SAFETY: AVX-512F is available (our caller's contract); the tiles partition the
-                // block's rows × columns of C, so no two tasks write the same element.
-                let run = |tile: &Tile| unsafe { block.run(tile) };
-                if parallel && tiles.len() > 1 {
-                    tiles.par_iter().for_each(run);
-                } else {
-                    tiles.iter().for_each(run);
-                }
-            });
-        }
-    }
-}
-
-/// Splits an `mc × n` block of C into at least `MIN_TASKS` tiles where the shape allows, widest
-/// first (each task packs its own columns of B). Depends only on the shape, never on threads.
-fn tiles<T: Element>(mc: usize, n: usize) -> Vec<Tile> {
-    let (m_panels, n_panels) = (mc.div_ceil(T::MR), n.div_ceil(T::NR));
+/// Splits an `mc × nc` block of C into at least `MIN_TASKS` tiles where the shape allows, widest
+/// first. Depends only on the shape, never on the thread count.
+fn tiles<T: Element>(mc: usize, nc: usize) -> Vec<Tile> {
+    let (m_panels, n_panels) = (mc.div_ceil(T::MR), nc.div_ceil(T::NR));
     let col_bands = n_panels
         .div_ceil(MAX_TILE_PANELS)
         .max(MIN_TASKS.min(n_panels.div_ceil(MIN_TILE_PANELS)));
@@ -124,80 +165,53 @@ fn tiles<T: Element>(mc: usize, n: usize) -> Vec<Tile> {
         .collect()
 }
 
-/// Packs rows `ic..ic + mc`, columns `pk..pk + kb` of A: for each `KC`-deep sub-block in order,
-/// its `MR`-row panels in order (the last one possibly shorter, with no padding).
-fn pack_a<T: Element>(a: MatRef<T>, ic: usize, pk: usize, mc: usize, dst: &mut [T], par: bool) {
-    let pack_sub = |s: usize, sub: &mut [T]| {
-        let kc = sub.len() / mc;
-        let panel = |(q, dst): (usize, &mut [T])| {
-            let (row, h) = (ic + q * T::MR, dst.len() / kc);
-            let off = row * a.row_stride + (pk + s * T::KC) * a.col_stride;
-            pack_panel(a.data, off, a.col_stride, a.row_stride, kc, h, h, dst);
-        };
-        if par {
-            sub.par_chunks_mut(T::MR * kc).enumerate().for_each(panel);
-        } else {
-            sub.chunks_mut(T::MR * kc).enumerate().for_each(panel);
-        }
-    };
-    if par {
-        dst.par_chunks_mut(T::KC * mc).enumerate().for_each(|(s, sub)| pack_sub(s, sub));
-    } else {
-        dst.chunks_mut(T::KC * mc).enumerate().for_each(|(s, sub)| pack_sub(s, sub));
-    }
-}
-
-/// One `mc × n` block of C and `kb`-deep slice of the K loop, with its packed A.
-struct Block<'a, T> {
-    b: MatRef<'a, T>,
+/// One `KC` step of the K loop over an `mc × nc` block of C, with both operands packed.
+struct Step<'a, T> {
     a_pack: &'a [T],
-    ic: usize,
+    b_pack: &'a [T],
+    kc: usize,
+    /// Row and column of C where the block starts.
+    corner: (usize, usize),
     mc: usize,
-    pk: usize,
-    kb: usize,
-    n: usize,
-    accumulate: bool,
+    nc: usize,
+    ldc: usize,
+    /// Store the step's sums instead of adding them to C (the first step of `c = a·b`).
+    overwrite: bool,
     out: SharedOut<T>,
 }
 
-impl<T: Element> Block<'_, T> {
-    /// Computes one tile over the block's whole K slice, `KC` at a time, in order.
+impl<T: Element> Step<'_, T> {
+    /// Runs the micro-kernel over one tile: each A panel (kept in L1) against each B panel.
     ///
     /// # Safety
     /// AVX-512F must be available, and no other thread may access the tile's elements of C.
     unsafe fn run(&self, tile: &Tile) {
-        let (mr, nr, kcmax) = (T::MR, T::NR, T::KC);
-        with_scratch(Slot::B, |buf| {
-            for p0 in (0..self.kb).step_by(kcmax) {
-                let kc = kcmax.min(self.kb - p0);
-                let b_pack = buf.slice::<T>(tile.cols.len() * kc * nr);
-                for (r, dst) in b_pack.chunks_exact_mut(kc * nr).enumerate() {
-                    let j0 = (tile.cols.start + r) * nr;
-                    let off = (self.pk + p0) * self.b.row_stride + j0 * self.b.col_stride;
-                    let (s_k, s_x) = (self.b.row_stride, self.b.col_stride);
-                    pack_panel(self.b.data, off, s_k, s_x, kc, nr.min(self.n - j0), nr, dst);
-                }
-                let a_sub = &self.a_pack[p0 * self.mc..][..kc * self.mc];
-                let overwrite = !self.accumulate && self.pk + p0 == 0;
-                for q in tile.rows.clone() {
-                    let h = mr.min(self.mc - q * mr);
-                    let a_panel = &a_sub[q * mr * kc..][..h * kc];
-                    for (r, b_panel) in b_pack.chunks_exact(kc * nr).enumerate() {
-                        let j0 = (tile.cols.start + r) * nr;
-                        let w = nr.min(self.n - j0);
-                        let c_off = (self.ic + q * mr) * self.n + j0;
-                        // SAFETY: AVX-512F is available (our contract); `1 <= h <= MR`, `w <=
-                        // NR`; the panels hold `kc * h` and `kc * NR` values, the B panel starts
-                        // at a multiple of `kc * NR * size_of::<T>()` (64 bytes) into an aligned
-                        // buffer; rows `ic + q·MR ..+h`, columns `j0..j0 + w` lie inside C and in
-                        // this task's tile.
-                        unsafe {
-                            let c = self.out.get().add(c_off);
-                            T::micro(h, kc, a_panel.as_ptr(), b_panel.as_ptr(), c, self.n, w, overwrite);
-                        }
-                    }
+        let (mr, nr, kc) = (T::MR, T::NR, self.kc);
+        for q in tile.rows.clone() {
+            let h = mr.min(self.mc - q * mr);
+            let a_panel = &self.a_pack[q * mr * kc..][..h * kc];
+            for r in tile.cols.clone() {
+                let b_panel = &self.b_pack[r * nr * kc..][..nr * kc];
+                let w = nr.min(self.nc - r * nr);
+                let c_off = (self.corner.0 + q * mr) * self.ldc + self.corner.1 + r * nr;
+                // SAFETY: AVX-512F is available (our contract); `1 <= h <= MR`, `w <= NR`; the
+                // panels hold `kc * h` and `kc * NR` values, and the B panel starts a multiple of
+                // `kc * NR` elements (of 64 bytes) into a 64-byte-aligned buffer; rows
+                // `q·MR ..+h`, columns `r·NR ..+w` of the block lie inside C and in this tile.
+                unsafe {
+                    let c = self.out.get().add(c_off);
+                    T::micro(
+                        h,
+                        kc,
+                        a_panel.as_ptr(),
+                        b_panel.as_ptr(),
+                        c,
+                        self.ldc,
+                        w,
+                        self.overwrite,
+                    );
                 }
             }
-        });
+        }
     }
 }

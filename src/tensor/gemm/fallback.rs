@@ -11,7 +11,10 @@ macro_rules! fallback {
     ($name:ident, $t:ty, $kernel:path) => {
         /// `c = a·b` (or `c += a·b`) with matrixmultiply; `c` is row-major `a.rows × b.cols`.
         pub(super) fn $name(a: MatRef<$t>, b: MatRef<$t>, c: &mut [$t], accumulate: bool) {
-            assert!(a.cols == b.rows && c.len() == a.rows * b.cols, "gemm: operand shapes disagree");
+            assert!(
+                a.cols == b.rows && c.len() == a.rows * b.cols,
+                "gemm: operand shapes disagree"
+            );
             let beta = if accumulate { 1.0 } else { 0.0 };
             // SAFETY: the views address only elements inside their slices (checked by the
             // callers' shapes) and `c` holds `a.rows * b.cols` elements with row stride `b.cols`.

@@ -2,6 +2,36 @@
 //!
 //! This is the one kernel that dominates the run time of the network (every convolution is an
 //! im2col followed by a GEMM), so it is the one place with per-type code.
+//!
+//! # Implementation
+//! On x86-64 CPUs with AVX-512F (detected at run time) both `f32` and `f64` use our own BLIS-style
+//! kernel (`driver`, `pack`, `avx512`); elsewhere they fall back to matrixmultiply (`fallback`).
+//!
+//! **Micro-kernel** (`avx512`): a tile of `h <= MR = 14` rows × `NR` columns of C, `NR` being two
+//! zmm vectors (32 `f32` or 16 `f64`). Its 28 accumulators, two B vectors and one broadcast A
+//! value fill the 32 zmm registers; each step `p` is 28 FMAs against 2 vector loads and 14
+//! broadcasts, so it is FMA-bound (~170 of the ~210 GFLOP/s f32 peak of one core here).
+//!
+//! **Blocking** (`driver`), loops from the outside in:
+//! - `MC = 448` rows of A (32 panels) × `KB = 2048` of K are packed once into `MR`-row panels
+//!   (3.5 MiB in f32), shared read-only by all tasks;
+//! - `NC = 2048` columns of B × `KC` of K (`KC = 256` in f32, 128 in f64) are packed into
+//!   `NR`-column panels (2 MiB), one `KC` step at a time; B's rows are read whole, in strips;
+//! - that step's `mc × nc` block of C is split into at least 8 tiles (2 to 8 B panels wide) where
+//!   the shape allows, and the tiles run in parallel; in a tile each A panel (`14 × 256` f32,
+//!   14 KiB) stays in L1 while the B panels (32 KiB each) stream from L2.
+//!
+//! Products under `m·n·k = 2^21` run entirely on the calling thread.
+//!
+//! # Determinism
+//! Every element of C is computed by one micro-kernel call per `KC` step, and only one task ever
+//! owns a tile of C. Within a step the kernel sums `p = 0..kc` in order into a register that
+//! starts at zero, then stores that sum (first step of `c = a·b`) or adds it to C; the steps run
+//! in order `0, KC, 2·KC, ...` (the K loop is never split across tasks, and `KB` is a multiple of
+//! `KC`). So each element is `((c0 + s_0) + s_1) + ...` with the same `s_i`, rounded the same
+//! way, whatever the tiling, the thread count or the scheduling; all block and tile sizes are
+//! constants or functions of the shape alone. Tests check bit equality for 1, 2 and 3 threads.
+//! (The fallback is deterministic for the same reasons; see `fallback`.)
 
 use super::Float;
 

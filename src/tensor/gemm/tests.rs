@@ -1,0 +1,337 @@
+//! GEMM against a naive triple loop in f64, over awkward shapes and strides, and bit-for-bit
+//! determinism across thread counts.
+
+use super::{gemm, MatRef};
+use crate::tensor::Float;
+
+/// Values in [-1, 1) with at most 24 significant bits (exact in f32), from a seeded LCG.
+fn values<T: Float>(len: usize, seed: u64) -> Vec<T> {
+    let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+    (0..len)
+        .map(|_| {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            T::from_f64_lossy((s >> 40) as f64 / (1u64 << 23) as f64 - 1.0)
+        })
+        .collect()
+}
+
+/// How an operand is laid out in memory.
+#[derive(Clone, Copy, Debug)]
+enum Layout {
+    RowMajor,
+    /// Stored as its transpose, row-major, and viewed through `.t()` (`row_stride == 1`).
+    Transposed,
+    /// Row-major inside a wider buffer (row stride = cols + 3).
+    Padded,
+    /// Both strides above one: every other element of every other row.
+    Sparse,
+}
+
+const LAYOUTS: [Layout; 4] = [
+    Layout::RowMajor,
+    Layout::Transposed,
+    Layout::Padded,
+    Layout::Sparse,
+];
+
+/// A `rows × cols` operand's backing data, in the given layout.
+struct Operand<T> {
+    data: Vec<T>,
+    rows: usize,
+    cols: usize,
+    layout: Layout,
+}
+
+impl<T: Float> Operand<T> {
+    fn new(rows: usize, cols: usize, layout: Layout, seed: u64) -> Self {
+        let len = match layout {
+            Layout::RowMajor | Layout::Transposed => rows * cols,
+            Layout::Padded => rows * (cols + 3),
+            Layout::Sparse => rows * cols * 4,
+        };
+        Self {
+            data: values(len, seed),
+            rows,
+            cols,
+            layout,
+        }
+    }
+
+    fn view(&self) -> MatRef<'_, T> {
+        let (rows, cols, data) = (self.rows, self.cols, &self.data[..]);
+        match self.layout {
+            Layout::RowMajor => MatRef::row_major(data, rows, cols),
+            Layout::Transposed => MatRef::row_major(data, cols, rows).t(),
+            Layout::Padded => MatRef {
+                data,
+                rows,
+                cols,
+                row_stride: cols + 3,
+                col_stride: 1,
+            },
+            Layout::Sparse => MatRef {
+                data,
+                rows,
+                cols,
+                row_stride: 4 * cols,
+                col_stride: 2,
+            },
+        }
+    }
+}
+
+fn at<T: Float>(m: MatRef<T>, i: usize, j: usize) -> f64 {
+    m.data[i * m.row_stride + j * m.col_stride].to_f64_exact()
+}
+
+/// `c0 + a·b` (or `a·b`) in f64, one sequential dot product per element.
+fn naive<T: Float>(a: MatRef<T>, b: MatRef<T>, c0: &[T], accumulate: bool) -> Vec<f64> {
+    let mut c = vec![0.0; a.rows * b.cols];
+    for i in 0..a.rows {
+        for j in 0..b.cols {
+            let dot: f64 = (0..a.cols).map(|p| at(a, i, p) * at(b, p, j)).sum();
+            let init = if accumulate {
+                c0[i * b.cols + j].to_f64_exact()
+            } else {
+                0.0
+            };
+            c[i * b.cols + j] = init + dot;
+        }
+    }
+    c
+}
+
+/// The largest |value| of an operand (at least a tiny positive number).
+fn max_abs<T: Float>(m: MatRef<T>) -> f64 {
+    let mut best = f64::MIN_POSITIVE;
+    for i in 0..m.rows {
+        for j in 0..m.cols {
+            best = best.max(at(m, i, j).abs());
+        }
+    }
+    best
+}
+
+/// Runs one product through `gemm` and compares it with `naive`.
+///
+/// Tolerance: each of the `k` running sums is rounded once (relative error `eps`: 6e-8 in f32,
+/// 1.1e-16 in f64). With random signs those errors add like a random walk over partial sums that
+/// grow like `sqrt(k)·max|a||b|`, and blocked summation keeps them shorter still, so the expected
+/// error is well under `eps·k·max|a||b|`; `tol = 1e-5·sqrt(k)·max|a||b|` (f32, 1e-13 in f64) covers
+/// that with a wide margin up to k ≈ 10^4, while a dropped, repeated or misplaced term (an error
+/// around `max|a||b|/4`) exceeds it by over a hundred times.
+fn check<T: Float>(
+    m: usize,
+    k: usize,
+    n: usize,
+    la: Layout,
+    lb: Layout,
+    accumulate: bool,
+    seed: u64,
+) {
+    let a = Operand::<T>::new(m, k, la, seed);
+    let b = Operand::<T>::new(k, n, lb, seed + 1);
+    let c0 = values::<T>(m * n, seed + 2);
+    let mut c = c0.clone();
+    gemm(a.view(), b.view(), &mut c, accumulate);
+    let want = naive(a.view(), b.view(), &c0, accumulate);
+    let rel = if T::NAME == "f32" { 1e-5 } else { 1e-13 };
+    let tol = rel * (k.max(1) as f64).sqrt() * max_abs(a.view()) * max_abs(b.view());
+    let (worst, at_index) = c
+        .iter()
+        .zip(&want)
+        .map(|(got, want)| (got.to_f64_exact() - want).abs())
+        .enumerate()
+        .fold(
+            (0.0, 0),
+            |best, (i, e)| if e > best.0 { (e, i) } else { best },
+        );
+    assert!(
+        worst <= tol,
+        "{} gemm {m}x{k}x{n} A {la:?} B {lb:?} accumulate {accumulate}: max error {worst:e} > \
+         {tol:e} at element {at_index} (got {}, want {}); first values got {:?} want {:?}",
+        T::NAME,
+        c[at_index],
+        want[at_index],
+        &c[..c.len().min(4)],
+        &want[..want.len().min(4)],
+    );
+}
+
+/// Degenerate, prime, tile-straddling and block-straddling shapes `(m, k, n)`.
+const SHAPES: [(usize, usize, usize); 16] = [
+    (1, 1, 1),
+    (1, 7, 1),
+    (2, 3, 5),
+    (13, 1, 17),
+    (1, 300, 64),
+    (64, 300, 1),
+    (14, 256, 32),
+    (15, 257, 33),
+    (28, 129, 31),
+    (29, 31, 37),
+    (97, 513, 65),
+    (3, 2049, 7),
+    (131, 67, 263),
+    (449, 20, 3),
+    (200, 300, 130),
+    (37, 1000, 97),
+];
+
+fn check_all<T: Float>() {
+    for (s, &(m, k, n)) in SHAPES.iter().enumerate() {
+        for (l, (la, lb)) in LAYOUTS
+            .iter()
+            .flat_map(|&a| LAYOUTS.map(|b| (a, b)))
+            .enumerate()
+        {
+            let accumulate = (s + l) % 2 == 1;
+            check::<T>(m, k, n, la, lb, accumulate, (100 * s + l) as u64);
+        }
+        check::<T>(m, k, n, Layout::RowMajor, Layout::RowMajor, false, s as u64);
+        check::<T>(m, k, n, Layout::RowMajor, Layout::RowMajor, true, s as u64);
+    }
+}
+
+#[test]
+fn f32_matches_naive() {
+    check_all::<f32>();
+}
+
+#[test]
+fn f64_matches_naive() {
+    check_all::<f64>();
+}
+
+/// Products large enough to use several `KC`, `KB`, `MC` and `NC` blocks, and several threads.
+#[test]
+fn large_products_match_naive() {
+    check::<f32>(470, 4100, 70, Layout::RowMajor, Layout::RowMajor, true, 7);
+    check::<f32>(
+        70,
+        2100,
+        470,
+        Layout::Transposed,
+        Layout::Transposed,
+        false,
+        8,
+    );
+    check::<f64>(
+        300,
+        2100,
+        90,
+        Layout::RowMajor,
+        Layout::Transposed,
+        false,
+        9,
+    );
+}
+
+#[test]
+fn k_zero_overwrites_or_keeps() {
+    let (a, b) = (Vec::<f32>::new(), Vec::<f32>::new());
+    let mut c = vec![3.0f32; 6];
+    gemm(
+        MatRef::row_major(&a, 2, 0),
+        MatRef::row_major(&b, 0, 3),
+        &mut c,
+        true,
+    );
+    assert_eq!(c, [3.0; 6]);
+    gemm(
+        MatRef::row_major(&a, 2, 0),
+        MatRef::row_major(&b, 0, 3),
+        &mut c,
+        false,
+    );
+    assert_eq!(c, [0.0; 6]);
+}
+
+/// `accumulate = false` must not read C: NaNs already there must not leak into the result.
+#[test]
+fn overwrite_ignores_old_values() {
+    let a = values::<f32>(20 * 30, 1);
+    let b = values::<f32>(30 * 40, 2);
+    let mut c = vec![f32::NAN; 20 * 40];
+    gemm(
+        MatRef::row_major(&a, 20, 30),
+        MatRef::row_major(&b, 30, 40),
+        &mut c,
+        false,
+    );
+    assert!(
+        c.iter().all(|v| v.is_finite()),
+        "NaN from the old C leaked into c = a·b"
+    );
+}
+
+/// The portable path (used on CPUs without AVX-512) is tested here on every machine.
+#[test]
+fn fallback_matches_naive() {
+    for &(m, k, n) in &SHAPES[..12] {
+        let a = Operand::<f32>::new(m, k, Layout::Transposed, 3);
+        let b = Operand::<f64>::new(k, n, Layout::Padded, 4);
+        let a64 = Operand::<f64>::new(m, k, Layout::Sparse, 5);
+        let mut c32 = vec![0.0f32; m * n];
+        let b32 = Operand::<f32>::new(k, n, Layout::RowMajor, 6);
+        super::fallback::sgemm(a.view(), b32.view(), &mut c32, false);
+        let want = naive(a.view(), b32.view(), &c32, false);
+        let tol = 1e-5 * (k as f64).sqrt();
+        assert!(
+            c32.iter()
+                .zip(&want)
+                .all(|(g, w)| (*g as f64 - w).abs() <= tol),
+            "sgemm {m}x{k}x{n}"
+        );
+        let mut c64 = values::<f64>(m * n, 7);
+        let want = naive(a64.view(), b.view(), &c64, true);
+        super::fallback::dgemm(a64.view(), b.view(), &mut c64, true);
+        let tol = 1e-13 * (k as f64).sqrt();
+        assert!(
+            c64.iter().zip(&want).all(|(g, w)| (g - w).abs() <= tol),
+            "dgemm {m}x{k}x{n}"
+        );
+    }
+}
+
+/// The result of a large product, computed inside a rayon pool of `threads` threads.
+fn product_in_pool<T: Float>(threads: usize, accumulate: bool) -> Vec<T> {
+    let (m, k, n) = (301, 2600, 333);
+    let a = Operand::<T>::new(m, k, Layout::RowMajor, 11);
+    let b = Operand::<T>::new(k, n, Layout::Transposed, 12);
+    let mut c = values::<T>(m * n, 13);
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .expect("thread pool");
+    pool.install(|| gemm(a.view(), b.view(), &mut c, accumulate));
+    c
+}
+
+fn assert_deterministic<T: Float>() {
+    for accumulate in [false, true] {
+        let one = product_in_pool::<T>(1, accumulate);
+        for threads in [2, 2, 3] {
+            let many = product_in_pool::<T>(threads, accumulate);
+            let differing = one
+                .iter()
+                .zip(&many)
+                .filter(|(x, y)| x.to_f64_exact().to_bits() != y.to_f64_exact().to_bits())
+                .count();
+            assert_eq!(
+                differing,
+                0,
+                "{} gemm: {differing} elements differ between 1 and {threads} threads",
+                T::NAME
+            );
+        }
+    }
+}
+
+#[test]
+fn bit_identical_across_thread_counts() {
+    assert_deterministic::<f32>();
+    assert_deterministic::<f64>();
+}
