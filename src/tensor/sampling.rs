@@ -1,1 +1,0 @@
-//! Kernels of the sampling ops (issue 3).
