@@ -1,1 +1,110 @@
-fn main() {}
+//! Convolution benchmarks, forward + backward (all three gradients) in f32 through the tape:
+//! a 2-D layer `conv2d 128→128, 3×3, pad 1` on `1×128×64×128` and a 3-D layer
+//! `conv3d 16→16, 3×3×3, pad 1` on `1×16×48×64×128`.
+//!
+//! `cargo bench --bench conv` runs criterion (10 samples). With `DMIO_CONV_MS=1` it instead
+//! prints one `<case> <ms>` line per case (median of a few timed runs) and exits;
+//! `benches/torch_conv.py` parses those lines and times the same layers in PyTorch.
+
+use criterion::{criterion_group, Criterion};
+use dmio::autograd::{Tape, Var};
+use dmio::tensor::conv::ConvArgs;
+use dmio::tensor::random::{normal, rng};
+use dmio::tensor::Tensor;
+use std::hint::black_box;
+use std::time::{Duration, Instant};
+
+/// A layer under test: `(x, weight, bias) → y`.
+type Layer = fn(&Var<f32>, &Var<f32>, &Var<f32>) -> Var<f32>;
+
+/// A case: name, input shape, weight shape, and the op.
+struct Case {
+    name: &'static str,
+    x: Vec<usize>,
+    w: Vec<usize>,
+    op: Layer,
+}
+
+fn cases() -> Vec<Case> {
+    vec![
+        Case {
+            name: "conv2d_128_3x3_1x128x64x128",
+            x: vec![1, 128, 64, 128],
+            w: vec![128, 128, 3, 3],
+            op: |x, w, b| x.conv2d(w, Some(b), ConvArgs::new().padding(1)),
+        },
+        Case {
+            name: "conv3d_16_3x3x3_1x16x48x64x128",
+            x: vec![1, 16, 48, 64, 128],
+            w: vec![16, 16, 3, 3, 3],
+            op: |x, w, b| x.conv3d(w, Some(b), ConvArgs::new().padding(1)),
+        },
+    ]
+}
+
+/// A closure running one forward + backward of `case` on fixed random data.
+fn runner(case: &Case) -> impl FnMut() {
+    let mut r = rng(3);
+    let x = normal::<f32>(&case.x, &mut r);
+    let w = normal::<f32>(&case.w, &mut r);
+    let b = normal::<f32>(&[case.w[0]], &mut r);
+    let op = case.op;
+    let mut upstream: Option<Tensor<f32>> = None;
+    move || {
+        let tape = Tape::new();
+        let (xv, wv, bv) = (
+            tape.leaf(x.clone()),
+            tape.leaf(w.clone()),
+            tape.leaf(b.clone()),
+        );
+        let y = op(&xv, &wv, &bv);
+        let g = upstream
+            .get_or_insert_with(|| Tensor::full(y.shape(), 1e-3))
+            .clone();
+        let grads = y.backward_with(g);
+        black_box((
+            grads.get(&xv).map(|t| t.len()),
+            grads.get(&wv).map(|t| t.len()),
+        ));
+    }
+}
+
+fn print_ms() {
+    for case in cases() {
+        let mut run = runner(&case);
+        run(); // warm-up
+        let mut times: Vec<f64> = (0..5)
+            .map(|_| {
+                let start = Instant::now();
+                run();
+                start.elapsed().as_secs_f64() * 1e3
+            })
+            .collect();
+        times.sort_by(f64::total_cmp);
+        println!("{} {:.1}", case.name, times[times.len() / 2]);
+    }
+}
+
+fn bench_conv(c: &mut Criterion) {
+    let mut group = c.benchmark_group("conv_f32_fwd_bwd");
+    group
+        .sample_size(10)
+        .measurement_time(Duration::from_secs(5))
+        .warm_up_time(Duration::from_millis(500));
+    for case in cases() {
+        let mut run = runner(&case);
+        group.bench_function(case.name, |bench| bench.iter(&mut run));
+    }
+    group.finish();
+}
+
+criterion_group!(benches, bench_conv);
+
+fn main() {
+    if std::env::var_os("DMIO_CONV_MS").is_some() {
+        print_ms();
+        return;
+    }
+    benches();
+    Criterion::default().configure_from_args().final_summary();
+}

@@ -1,0 +1,78 @@
+#!/usr/bin/env python3
+"""Times the layers of benches/conv.rs in PyTorch (2 threads) and in dmio, in the same run.
+
+Runs `cargo bench --bench conv` with DMIO_CONV_MS=1 (which prints `<case> <ms>` lines), then
+times forward + backward (gradients of input, weight and bias) of the same f32 layers in torch,
+and prints case / ours ms / torch ms / ratio. Both sides report the median of 5 timed runs after
+one warm-up. Usage, from the repository root:
+
+    CARGO_TARGET_DIR=/work/target-conv .venv/bin/python benches/torch_conv.py
+"""
+
+from __future__ import annotations
+
+import os
+import statistics
+import subprocess
+import time
+from pathlib import Path
+
+import torch
+import torch.nn.functional as F
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# name -> (input shape, weight shape, op); must match `cases()` in benches/conv.rs.
+CASES = {
+    "conv2d_128_3x3_1x128x64x128": ((1, 128, 64, 128), (128, 128, 3, 3), F.conv2d),
+    "conv3d_16_3x3x3_1x16x48x64x128": ((1, 16, 48, 64, 128), (16, 16, 3, 3, 3), F.conv3d),
+}
+
+
+def ours() -> dict[str, float]:
+    env = dict(os.environ, DMIO_CONV_MS="1")
+    out = subprocess.run(
+        ["cargo", "bench", "--bench", "conv"], cwd=ROOT, env=env, check=True, capture_output=True, text=True
+    ).stdout
+    times = {}
+    for line in out.splitlines():
+        parts = line.split()
+        if len(parts) == 2 and parts[0] in CASES:
+            times[parts[0]] = float(parts[1])
+    return times
+
+
+def torch_ms(x_shape, w_shape, op) -> float:
+    gen = torch.Generator().manual_seed(3)
+    x = torch.randn(x_shape, generator=gen).requires_grad_(True)
+    w = torch.randn(w_shape, generator=gen).requires_grad_(True)
+    b = torch.randn(w_shape[0], generator=gen).requires_grad_(True)
+
+    def run():
+        for t in (x, w, b):
+            t.grad = None
+        y = op(x, w, b, padding=1)
+        y.backward(torch.full_like(y, 1e-3))
+
+    run()
+    times = []
+    for _ in range(5):
+        start = time.perf_counter()
+        run()
+        times.append((time.perf_counter() - start) * 1e3)
+    return statistics.median(times)
+
+
+def main() -> None:
+    torch.set_num_threads(2)
+    mine = ours()
+    print(f"{'case':<34} {'ours ms':>9} {'torch ms':>9} {'ratio':>6}")
+    for name, (xs, ws, op) in CASES.items():
+        theirs = torch_ms(xs, ws, op)
+        a = mine.get(name, float("nan"))
+        print(f"{name:<34} {a:>9.1f} {theirs:>9.1f} {a / theirs:>6.2f}")
+    print(f"(torch {torch.__version__}, {torch.get_num_threads()} threads; ratio = ours / torch)")
+
+
+if __name__ == "__main__":
+    main()

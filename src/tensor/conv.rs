@@ -1,1 +1,0 @@
-//! Kernels of the conv ops (issue 3).

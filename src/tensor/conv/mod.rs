@@ -1,0 +1,227 @@
+//! Convolution kernels (spec §1.1–1.2, §3, §8): one N-d im2col + GEMM path for 2-D and 3-D,
+//! normal and transposed convolutions, with a 2-D convolution as the depth-1 case of a 3-D one.
+//!
+//! Everything is in terms of a [`ConvGeom`] `y = conv(x, w)`. Per sample `b` and group `g`, with
+//! `X_col` the im2col matrix `[Cin/g · taps × positions]` of `x[b, g]` and `W_g` the weight
+//! block `[Cout/g × Cin/g · taps]`:
+//!
+//! * forward ([`conv_forward`]): `y[b, g] = W_g · X_col (+ bias)`;
+//! * input gradient ([`conv_backward_input`]): `gx[b, g] = col2im(W_gᵀ · gy[b, g])`;
+//! * weight gradient ([`conv_backward_weight`]): `gW_g = Σ_b gy[b, g] · X_colᵀ`;
+//! * bias gradient ([`channel_sums`]): `gb[c] = Σ_{b, o} gy[b, c, o]`.
+//!
+//! A transposed convolution is the adjoint of a convolution, so its forward is
+//! [`conv_backward_input`], its input gradient is [`conv_forward`] and its weight gradient is
+//! [`conv_backward_weight`] with the roles of `x` and `gy` exchanged (see `autograd::ops::conv`).
+//!
+//! **Scratch memory.** `X_col` is never built whole. Output positions are cut into tiles of
+//! [`tile_len`] positions, `tile = max(TILE_ELEMS / rows, 8·Cout/g, MIN_TILE)` (capped at the
+//! output size) with `rows = Cin/g · kD·kH·kW`, and the work items (sample, group, tile) run
+//! [`WAVE`] at a time in parallel. One running item holds `rows × tile` column elements
+//! (≈ `TILE_ELEMS` = 2^18, 1 MiB in f32, for most layers), one buffer per rayon worker (plus one
+//! for any item a worker picks up while waiting inside a nested parallel GEMM). A wave also keeps
+//! its `WAVE` results (`Cout/g × tile` output tiles, or `Cout/g × rows` weight-gradient
+//! partials) until they are copied out in order. None of this grows with the image. A 1×1×1
+//! kernel at stride 1 with no padding needs no columns at all: `X_col` is `x` itself.
+//!
+//! **Determinism.** Each task writes only its own output tile, partial or block; partials of the
+//! weight gradient are added in item order (samples, then tiles) by one thread; tile length and
+//! wave size depend only on the shapes, never on the thread count. The input gradient of a
+//! stride-1 convolution is itself a convolution (of `gy` with the flipped, transposed weight), a
+//! gather; otherwise `col2im` adds each tile into the input, one task per input-channel plane —
+//! never a parallel scatter. [`naive`] holds the direct loops the property tests compare against.
+
+mod backward;
+mod forward;
+mod geom;
+mod im2col;
+pub mod naive;
+
+pub use backward::{conv_backward_input, conv_backward_weight};
+pub use forward::conv_forward;
+pub use geom::{Conv2dArgs, Conv3dArgs, ConvArgs, ConvGeom};
+
+use super::gemm::MatRef;
+use super::{Float, Tensor};
+use rayon::prelude::*;
+use std::sync::Mutex;
+
+/// Budget of im2col elements per tile (columns × rows).
+pub const TILE_ELEMS: usize = 1 << 18;
+/// Fewest output positions per tile, however many rows the im2col matrix has.
+pub const MIN_TILE: usize = 256;
+/// Work items run in parallel per wave (a constant: never the thread count).
+pub const WAVE: usize = 16;
+
+/// Output positions per im2col tile: a function of the shapes only. At least `8·Cout/g`, so
+/// that packing the weight for each tile's GEMM stays a small part of the work.
+pub fn tile_len(geom: &ConvGeom) -> usize {
+    let t = (TILE_ELEMS / geom.col_rows())
+        .max(8 * geom.cout_g())
+        .max(MIN_TILE);
+    // Whole GEMM panels (32 columns) unless the output is smaller.
+    (t / 32 * 32).min(geom.out_len())
+}
+
+/// One unit of parallel work: output positions `p0..p1` of block `blk = sample · groups + group`.
+#[derive(Clone, Copy, Debug)]
+struct Item {
+    blk: usize,
+    p0: usize,
+    p1: usize,
+}
+
+/// The tiles `p0..p1` of the output positions of one block, in order.
+fn tiles(geom: &ConvGeom) -> impl Iterator<Item = (usize, usize)> {
+    let (n, t) = (geom.out_len(), tile_len(geom));
+    (0..n).step_by(t).map(move |p0| (p0, (p0 + t).min(n)))
+}
+
+/// The work items of the blocks `blocks`, each block's tiles in order.
+fn items(geom: &ConvGeom, blocks: impl Iterator<Item = usize>) -> Vec<Item> {
+    blocks
+        .flat_map(|blk| tiles(geom).map(move |(p0, p1)| Item { blk, p0, p1 }))
+        .collect()
+}
+
+/// Runs `f(block_index, block)` over consecutive blocks of `len` elements of `out`, in parallel
+/// when there is more than one. The flag passed to `f` says whether the block runs alone (and
+/// may therefore parallelise inside).
+fn for_each_block<T: Float>(out: &mut [T], len: usize, f: impl Fn(usize, &mut [T], bool) + Sync) {
+    if len == 0 {
+        return;
+    }
+    if out.len() > len {
+        out.par_chunks_mut(len)
+            .enumerate()
+            .for_each(|(i, blk)| f(i, blk, false));
+    } else {
+        f(0, out, true);
+    }
+}
+
+/// Runs `f(item, cols, result)` for every item, [`WAVE`] items at a time in parallel, each with
+/// a `cols` scratch of `col_len` elements (whose contents are left over from earlier items:
+/// `f` must overwrite what it reads) and its own `result` buffer of `result_len` elements; then
+/// `collect(item, result)` in item order on the calling thread.
+fn for_each_item<T: Float>(
+    items: &[Item],
+    col_len: usize,
+    result_len: usize,
+    f: impl Fn(&Item, &mut [T], &mut [T]) + Sync,
+    mut collect: impl FnMut(&Item, &[T]),
+) {
+    let pool = ScratchPool::new(col_len);
+    let mut results = vec![T::zero(); WAVE.min(items.len()) * result_len];
+    for wave in items.chunks(WAVE) {
+        let results = &mut results[..wave.len() * result_len];
+        results
+            .par_chunks_mut(result_len)
+            .zip(wave)
+            .for_each(|(res, item)| pool.with(|cols| f(item, cols, res)));
+        for (item, res) in wave.iter().zip(results.chunks(result_len)) {
+            collect(item, res);
+        }
+    }
+}
+
+/// Column scratch buffers, one per rayon worker, reused across the items a worker runs. Which
+/// buffer an item gets never affects a result (every element read was written by that item).
+struct ScratchPool<T> {
+    len: usize,
+    slots: Vec<Mutex<Vec<T>>>,
+}
+
+impl<T: Float> ScratchPool<T> {
+    fn new(len: usize) -> Self {
+        let slots = (0..rayon::current_num_threads().max(1))
+            .map(|_| Mutex::new(Vec::new()))
+            .collect();
+        Self { len, slots }
+    }
+
+    /// Runs `f` with this worker's buffer, or with a fresh one if that buffer is in use (a worker
+    /// that picked up another item while waiting inside a nested parallel GEMM).
+    fn with(&self, f: impl FnOnce(&mut [T])) {
+        let slot = rayon::current_thread_index().unwrap_or(0) % self.slots.len();
+        match self.slots[slot].try_lock() {
+            Ok(mut buf) => {
+                buf.resize(self.len, T::zero());
+                f(&mut buf)
+            }
+            Err(_) => f(&mut vec![T::zero(); self.len]),
+        }
+    }
+}
+
+fn check_len<T: Float>(op: &str, what: &str, t: &Tensor<T>, expected: &[usize]) {
+    if t.len() != expected.iter().product::<usize>() {
+        panic!(
+            "{op}: {what} has shape {:?} but the convolution needs {expected:?}",
+            t.shape()
+        );
+    }
+}
+
+/// The weight block of group `gi` as a `Cout/g × Cin/g·taps` matrix.
+fn weight_block<'a, T>(w: &'a [T], geom: &ConvGeom, gi: usize) -> MatRef<'a, T> {
+    let (cog, rows) = (geom.cout_g(), geom.col_rows());
+    MatRef::row_major(&w[gi * cog * rows..][..cog * rows], cog, rows)
+}
+
+/// Columns `p0..p1` of a row-major `rows × ld` matrix, without copying.
+fn columns<T>(data: &[T], rows: usize, ld: usize, p0: usize, p1: usize) -> MatRef<'_, T> {
+    MatRef {
+        data: &data[p0..],
+        rows,
+        cols: p1 - p0,
+        row_stride: ld,
+        col_stride: 1,
+    }
+}
+
+/// `s[c] = Σ_b Σ_o g[b, c, o]` for `g [B, C, …]` with `channels = C`: the bias gradient. One task
+/// per channel, each summing samples then positions in order.
+pub fn channel_sums<T: Float>(g: &Tensor<T>, channels: usize) -> Tensor<T> {
+    let batch = g.shape().first().copied().unwrap_or(0);
+    if g.ndim() < 2 || g.shape()[1] != channels {
+        panic!(
+            "channel_sums: gradient of shape {:?} does not have {channels} channels",
+            g.shape()
+        );
+    }
+    let len = g.len() / (batch * channels).max(1);
+    let sums = (0..channels)
+        .into_par_iter()
+        .map(|c| {
+            (0..batch).fold(T::zero(), |acc, b| {
+                let row = &g.data()[(b * channels + c) * len..][..len];
+                row.iter().fold(acc, |a, &v| a + v)
+            })
+        })
+        .collect();
+    Tensor::new(&[channels], sums)
+}
+
+/// Adds `bias[c]` to every element of channel `c` of `y [B, C, …]`.
+pub fn add_channel_bias<T: Float>(y: &mut Tensor<T>, bias: &Tensor<T>) {
+    let channels = bias.len();
+    if y.ndim() < 2 || y.shape()[1] != channels {
+        panic!(
+            "add_channel_bias: bias {:?} does not match output {:?}",
+            bias.shape(),
+            y.shape()
+        );
+    }
+    let len = y.len() / (y.shape()[0] * channels).max(1);
+    if len == 0 {
+        return;
+    }
+    y.data_mut()
+        .par_chunks_mut(len)
+        .enumerate()
+        .for_each(|(i, row)| {
+            let bv = bias.data()[i % channels];
+            row.iter_mut().for_each(|v| *v += bv);
+        });
+}
