@@ -5,10 +5,11 @@
 
 mod common;
 
+use common::assert_deterministic;
 use dmio::autograd::{Tape, Var};
 use dmio::tensor::conv::{naive, tile_len, ConvArgs, ConvGeom};
 use dmio::tensor::random::{normal, rng};
-use dmio::tensor::{Float, Tensor};
+use dmio::tensor::Tensor;
 use proptest::prelude::*;
 
 op_case_tests!(dmio::check::cases::conv::cases;
@@ -316,65 +317,28 @@ fn tiled_paths_match_naive() {
     }
 }
 
-/// Forward and every gradient of `f(x, w, b)` as bit patterns.
-fn run_bits<T: Float>(shapes: &[Vec<usize>], f: impl Fn(&[Var<T>]) -> Var<T>) -> Vec<Vec<u64>> {
-    let mut r = rng(11);
-    let tape = Tape::new();
-    let leaves: Vec<Var<T>> = shapes
-        .iter()
-        .map(|s| tape.leaf(normal(s, &mut r)))
-        .collect();
-    let y = f(&leaves);
-    let g = normal::<T>(y.shape(), &mut r);
-    let bits = |t: &Tensor<T>| {
-        t.data()
-            .iter()
-            .map(|v| v.to_f64_exact().to_bits())
-            .collect()
-    };
-    let mut out = vec![bits(y.value())];
-    let grads = y.backward_with(g);
-    out.extend(leaves.iter().map(|l| bits(grads.get(l).expect("gradient"))));
-    out
-}
-
-fn assert_deterministic(
-    name: &str,
-    shapes: &[Vec<usize>],
-    f: impl Fn(&[Var<f32>]) -> Var<f32> + Sync,
-) {
-    let one = common::with_threads(1, || run_bits::<f32>(shapes, &f));
-    let two = common::with_threads(2, || run_bits::<f32>(shapes, &f));
-    for (i, (a, b)) in one.iter().zip(&two).enumerate() {
-        assert!(
-            a == b,
-            "{name}: tensor {i} (0 = output) differs between 1 and 2 threads"
-        );
-    }
-}
-
 #[test]
 fn deterministic_across_thread_counts() {
     let a2 = ConvArgs::<2>::new;
     let a3 = ConvArgs::<3>::new;
     assert_deterministic(
         "conv2d 1x16x32x48 -> 16",
-        &[vec![1, 16, 32, 48], vec![16, 16, 3, 3], vec![16]],
+        &[&[1, 16, 32, 48], &[16, 16, 3, 3], &[16]],
         |x| x[0].conv2d(&x[1], Some(&x[2]), a2().padding(1)),
     );
     assert_deterministic(
         "conv2d depthwise, batch 2",
-        &[vec![2, 32, 24, 40], vec![32, 1, 3, 3], vec![32]],
+        &[&[2, 32, 24, 40], &[32, 1, 3, 3], &[32]],
         |x| x[0].conv2d(&x[1], Some(&x[2]), a2().padding(1).groups(32)),
     );
     assert_deterministic(
         "conv3d 1x8x12x24x32 -> 8",
-        &[vec![1, 8, 12, 24, 32], vec![8, 8, 3, 3, 3], vec![8]],
+        &[&[1, 8, 12, 24, 32], &[8, 8, 3, 3, 3], &[8]],
         |x| x[0].conv3d(&x[1], Some(&x[2]), a3().padding(1)),
     );
     assert_deterministic(
         "conv_transpose3d 1x16x6x12x16 -> 8",
-        &[vec![1, 16, 6, 12, 16], vec![16, 8, 4, 4, 4], vec![8]],
+        &[&[1, 16, 6, 12, 16], &[16, 8, 4, 4, 4], &[8]],
         |x| x[0].conv_transpose3d(&x[1], Some(&x[2]), a3().stride(2).padding(1)),
     );
 }

@@ -9,7 +9,6 @@ use dmio::check::default_fixture_dir;
 use dmio::check::fixtures::{relative_error, tolerances};
 use dmio::tensor::io::SafetensorsFile;
 use dmio::tensor::norm_pool::norm::RunningStats;
-use dmio::tensor::random::{normal, rng, uniform};
 use dmio::tensor::{Float, Tensor};
 
 op_case_tests!(dmio::check::cases::norm_pool::cases;
@@ -69,24 +68,6 @@ fn max_pool_ties_go_to_the_first_maximum() {
     assert_eq!(grads.get(&x).expect("gradient").data(), &expected);
 }
 
-/// Output and input gradients of `build` on seeded inputs of `shapes`, as bits.
-fn bits(shapes: &[&[usize]], build: fn(&[Var<f32>]) -> Var<f32>) -> Vec<u32> {
-    let mut r = rng(7);
-    let tape = Tape::new();
-    let leaves: Vec<Var<f32>> = shapes
-        .iter()
-        .map(|s| tape.leaf(uniform(s, -2.0, 2.0, &mut r)))
-        .collect();
-    let out = build(&leaves);
-    let grads = out.backward_with(normal(out.shape(), &mut r));
-    let mut all: Vec<u32> = out.value().data().iter().map(|v| v.to_bits()).collect();
-    for leaf in &leaves {
-        let g = grads.get(leaf).expect("every input gets a gradient");
-        all.extend(g.data().iter().map(|v| v.to_bits()));
-    }
-    all
-}
-
 /// Forward and backward on inputs large enough for every parallel path (planes and pixel spans of
 /// more than one chunk) give the same bits on 1 and 2 threads.
 #[test]
@@ -129,9 +110,7 @@ fn deterministic_across_thread_counts() {
         }),
     ];
     for (name, shapes, build) in cases {
-        let one = common::with_threads(1, || bits(&shapes, build));
-        let two = common::with_threads(2, || bits(&shapes, build));
-        assert!(one == two, "{name}: results differ between 1 and 2 threads");
+        common::assert_deterministic(name, &shapes, build);
     }
 }
 

@@ -4,57 +4,13 @@
 
 mod common;
 
-use dmio::autograd::{Tape, Var};
-use dmio::tensor::random::{normal, rng, uniform};
-use dmio::tensor::Tensor;
+use common::{assert_deterministic, forward_backward_bits};
 
 op_case_tests!(dmio::check::cases::sampling::cases;
     bilinear_align_up, bilinear_align_down, bilinear_up, bilinear_down, bilinear_x2,
     nearest_x2, nearest_resize, linear_sample_1d, linear_sample_1d_flat, unfold3x3, relu6,
     softmax_disparity, softmax_strided, gwc_volume, all_pairs_correlation,
 );
-
-/// Output and input gradients of `build` on f32 inputs of `shapes` (seeded), as raw bits.
-fn run_bits(
-    shapes: &[&[usize]],
-    build: &(dyn Fn(&[Var<f32>]) -> Var<f32> + Sync),
-) -> Vec<Vec<u32>> {
-    let mut r = rng(7);
-    let inputs: Vec<Tensor<f32>> = shapes
-        .iter()
-        .map(|s| uniform(s, -2.0, 2.0, &mut r))
-        .collect();
-    let tape = Tape::new();
-    let leaves: Vec<Var<f32>> = inputs.into_iter().map(|x| tape.leaf(x)).collect();
-    let out = build(&leaves);
-    let seed = normal(out.shape(), &mut r);
-    let mut bits = vec![out.value().data().iter().map(|v| v.to_bits()).collect()];
-    let grads = out.backward_with(seed);
-    for leaf in &leaves {
-        let g = grads.get(leaf).expect("every input receives a gradient");
-        bits.push(g.data().iter().map(|v| v.to_bits()).collect());
-    }
-    bits
-}
-
-/// Asserts that forward and backward of `build` give the same bits with 1 and 2 threads.
-fn assert_deterministic(
-    name: &str,
-    shapes: &[&[usize]],
-    build: impl Fn(&[Var<f32>]) -> Var<f32> + Sync,
-) {
-    let one = common::with_threads(1, || run_bits(shapes, &build));
-    let two = common::with_threads(2, || run_bits(shapes, &build));
-    assert_eq!(one.len(), two.len());
-    for (i, (a, b)) in one.iter().zip(&two).enumerate() {
-        let what = if i == 0 {
-            "output".to_string()
-        } else {
-            format!("gradient of input {}", i - 1)
-        };
-        assert!(a == b, "{name}: {what} differs between 1 and 2 threads");
-    }
-}
 
 #[test]
 fn bilinear_is_deterministic_across_thread_counts() {
@@ -101,8 +57,8 @@ fn volumes_are_deterministic_across_thread_counts() {
 fn strided_softmax_is_deterministic_and_matches_the_generic_softmax() {
     let shape: &[usize] = &[1, 1, 48, 40, 92];
     assert_deterministic("softmax_strided", &[shape], |x| x[0].softmax_strided(2));
-    let strided = run_bits(&[shape], &|x| x[0].softmax_strided(2));
-    let generic = run_bits(&[shape], &|x| x[0].softmax(2));
+    let strided = forward_backward_bits(&[shape], &|x| x[0].softmax_strided(2));
+    let generic = forward_backward_bits(&[shape], &|x| x[0].softmax(2));
     assert!(
         strided == generic,
         "softmax_strided differs from softmax in some bit"

@@ -2,11 +2,13 @@
 
 #![allow(dead_code)] // each test binary uses a different subset
 
+use dmio::autograd::{Tape, Var};
 use dmio::check::cases::{all_cases, OpCase};
 use dmio::check::default_fixture_dir;
 use dmio::check::fixtures::{compare_fixture, tolerances};
 use dmio::check::gradcheck::{gradcheck, GRADCHECK_TOLERANCE};
-use dmio::tensor::Float;
+use dmio::tensor::random::{normal, rng, uniform};
+use dmio::tensor::{Float, Tensor};
 
 /// The registered case called `name`; panics if there is none.
 pub fn case<T: Float>(name: &str) -> OpCase<T> {
@@ -23,6 +25,51 @@ pub fn with_threads<R: Send>(threads: usize, f: impl FnOnce() -> R + Send) -> R 
         .build()
         .expect("thread pool")
         .install(f)
+}
+
+/// The output and every input gradient of `build`, as raw bits, on seeded f32 inputs of `shapes`
+/// (uniform in [-2, 2)) and a seeded standard-normal upstream gradient.
+pub fn forward_backward_bits(
+    shapes: &[&[usize]],
+    build: &(dyn Fn(&[Var<f32>]) -> Var<f32> + Sync),
+) -> Vec<Vec<u32>> {
+    let mut r = rng(7);
+    let tape = Tape::new();
+    let leaves: Vec<Var<f32>> = shapes
+        .iter()
+        .map(|s| tape.leaf(uniform(s, -2.0, 2.0, &mut r)))
+        .collect();
+    let out = build(&leaves);
+    let bits = |t: &Tensor<f32>| t.data().iter().map(|v| v.to_bits()).collect();
+    let mut all = vec![bits(out.value())];
+    let grads = out.backward_with(normal(out.shape(), &mut r));
+    all.extend(
+        leaves
+            .iter()
+            .map(|l| bits(grads.get(l).expect("every input receives a gradient"))),
+    );
+    all
+}
+
+/// Asserts that forward and backward of `build` give the same bits with 1 and 2 threads, and
+/// again on a second run. Callers choose shapes large enough that every parallel path is taken.
+pub fn assert_deterministic(
+    name: &str,
+    shapes: &[&[usize]],
+    build: impl Fn(&[Var<f32>]) -> Var<f32> + Sync,
+) {
+    let one = with_threads(1, || forward_backward_bits(shapes, &build));
+    let two = with_threads(2, || forward_backward_bits(shapes, &build));
+    let again = with_threads(2, || forward_backward_bits(shapes, &build));
+    for (i, ((a, b), c)) in one.iter().zip(&two).zip(&again).enumerate() {
+        let what = if i == 0 {
+            "output".to_string()
+        } else {
+            format!("gradient of input {}", i - 1)
+        };
+        assert!(a == b, "{name}: {what} differs between 1 and 2 threads");
+        assert!(b == c, "{name}: {what} differs between two runs");
+    }
 }
 
 /// The case against central finite differences in f64, on two seeds.
