@@ -181,18 +181,18 @@ struct Step<'a, T> {
 }
 
 impl<T: Element> Step<'_, T> {
-    /// Runs the micro-kernel over one tile: each A panel (kept in L1) against each B panel.
+    /// Runs the micro-kernel over one tile: each B panel (kept in L1) against each A panel.
     ///
     /// # Safety
     /// AVX-512F must be available, and no other thread may access the tile's elements of C.
     unsafe fn run(&self, tile: &Tile) {
         let (mr, nr, kc) = (T::MR, T::NR, self.kc);
-        for q in tile.rows.clone() {
-            let h = mr.min(self.mc - q * mr);
-            let a_panel = &self.a_pack[q * mr * kc..][..h * kc];
-            for r in tile.cols.clone() {
-                let b_panel = &self.b_pack[r * nr * kc..][..nr * kc];
-                let w = nr.min(self.nc - r * nr);
+        for r in tile.cols.clone() {
+            let b_panel = &self.b_pack[r * nr * kc..][..nr * kc];
+            let w = nr.min(self.nc - r * nr);
+            for q in tile.rows.clone() {
+                let h = mr.min(self.mc - q * mr);
+                let a_panel = &self.a_pack[q * mr * kc..][..h * kc];
                 let c_off = (self.corner.0 + q * mr) * self.ldc + self.corner.1 + r * nr;
                 // SAFETY: AVX-512F is available (our contract); `1 <= h <= MR`, `w <= NR`; the
                 // panels hold `kc * h` and `kc * NR` values, and the B panel starts a multiple of

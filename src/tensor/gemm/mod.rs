@@ -18,8 +18,10 @@
 //! - `NC = 2048` columns of B × `KC` of K (`KC = 256` in f32, 128 in f64) are packed into
 //!   `NR`-column panels (2 MiB), one `KC` step at a time; B's rows are read whole, in strips;
 //! - that step's `mc × nc` block of C is split into at least 8 tiles (2 to 8 B panels wide) where
-//!   the shape allows, and the tiles run in parallel; in a tile each A panel (`14 × 256` f32,
-//!   14 KiB) stays in L1 while the B panels (32 KiB each) stream from L2.
+//!   the shape allows, and the tiles run in parallel; in a tile each B panel (32 KiB
+//!   in f32) stays in L1 while the A panels (`14 × 256`, 14 KiB each) stream from L2 past it;
+//!   with the loops the other way round (A panel outer) the kernel ran ~35 % slower here, as a
+//!   14 KiB A panel plus a 32 KiB B panel do not both fit in L1.
 //!
 //! Products under `m·n·k = 2^21` run entirely on the calling thread.
 //!
