@@ -65,7 +65,7 @@ pub fn format_table(rows: &[Row]) -> String {
     let (f32_fwd, f32_grad) = tolerances::<f32>();
     let (f64_fwd, _) = tolerances::<f64>();
     let mut out = format!(
-        "{:<20} {:>10} {:>10} {:>10} {:>10} {:>10}  ok\n{:<20} {:>10.0e} {:>10.0e} {:>10.0e} {:>10.0e} {:>10.0e}\n",
+        "{:<32} {:>10} {:>10} {:>10} {:>10} {:>10}  ok\n{:<32} {:>10.0e} {:>10.0e} {:>10.0e} {:>10.0e} {:>10.0e}\n",
         "op", "gradcheck", "f32 fwd", "f32 grad", "f64 fwd", "f64 grad", "tolerance", GRADCHECK_TOLERANCE,
         f32_fwd, f32_grad, f64_fwd, f64_fwd,
     );
@@ -76,7 +76,7 @@ pub fn format_table(rows: &[Row]) -> String {
         };
         let verdict = if row.ok() { "ok" } else { "FAIL" };
         out += &format!(
-            "{:<20} {:>10.2e} {} {}  {verdict}\n",
+            "{:<32} {:>10.2e} {} {}  {verdict}\n",
             row.op,
             row.gradcheck_error,
             cells(&row.f32),
