@@ -2,7 +2,7 @@
 
 use dmio::autograd::Param;
 use dmio::check::default_fixture_dir;
-use dmio::layers::checkpoint::{load_params_strict, save_params};
+use dmio::layers::checkpoint::{load_checkpoint, save_checkpoint};
 use dmio::tensor::io::SafetensorsFile;
 use dmio::tensor::random::{normal, rng};
 use dmio::tensor::Tensor;
@@ -29,8 +29,8 @@ fn bits(t: &Tensor<f32>) -> Vec<u32> {
 fn save_then_load_gives_identical_bits() {
     let path = temp_path("roundtrip.safetensors");
     let (saved, fresh) = (model(1), model(2));
-    save_params(&path, &saved, &Default::default()).unwrap();
-    load_params_strict(&path, &fresh).unwrap();
+    save_checkpoint(&path, &saved, &Default::default()).unwrap();
+    load_checkpoint(&path, &fresh).unwrap();
     for (a, b) in saved.iter().zip(&fresh) {
         assert_eq!(bits(&a.value()), bits(&b.value()), "{}", a.name());
     }
@@ -44,10 +44,10 @@ fn strict_loading_names_missing_unexpected_and_misshaped_tensors() {
     saved.remove(2); // classifier.weight goes missing
     saved.push(Param::new("extra.weight", Tensor::zeros(&[1])));
     saved[1] = Param::new("feature.conv.bias", Tensor::zeros(&[5]));
-    save_params(&path, &saved, &Default::default()).unwrap();
+    save_checkpoint(&path, &saved, &Default::default()).unwrap();
     let target = model(2);
     let before: Vec<Vec<u32>> = target.iter().map(|p| bits(&p.value())).collect();
-    let err = load_params_strict(&path, &target).unwrap_err().to_string();
+    let err = load_checkpoint(&path, &target).unwrap_err().to_string();
     for needle in [
         "missing tensor \"classifier.weight\" (shape [2, 4])",
         "unexpected tensor \"extra.weight\"",
@@ -78,14 +78,14 @@ fn a_state_dict_saved_by_torch_loads_after_stripping_module_and_skipping_counter
         .iter()
         .map(|(n, s)| Param::new(*n, Tensor::zeros(s)))
         .collect();
-    load_params_strict(&path, &params).unwrap();
+    load_checkpoint(&path, &params).unwrap();
     let file = SafetensorsFile::open(&path).unwrap();
     for p in &params {
         let torch = file.tensor::<f32>(&format!("module.{}", p.name())).unwrap();
         assert_eq!(bits(&p.value()), bits(&torch), "{}", p.name());
     }
     // Without the BatchNorm buffers, strictness reports them.
-    let err = load_params_strict(&path, &params[..4])
+    let err = load_checkpoint(&path, &params[..4].to_vec())
         .unwrap_err()
         .to_string();
     assert!(
@@ -99,6 +99,6 @@ fn a_state_dict_saved_by_torch_loads_after_stripping_module_and_skipping_counter
 fn a_wrong_element_type_is_an_error() {
     let path = default_fixture_dir().join("checkpoint/torch_state_dict.safetensors");
     let p = Param::new("0.bias", Tensor::<f64>::zeros(&[3]));
-    let err = load_params_strict(&path, &[p]).unwrap_err().to_string();
+    let err = load_checkpoint(&path, &vec![p]).unwrap_err().to_string();
     assert!(err.contains("expected f64"), "{err}");
 }

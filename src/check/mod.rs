@@ -1,9 +1,11 @@
-//! Verification: the op-case registry, finite-difference gradient checks in `f64`, and comparison
+//! Verification: the op-case and layer-case registries, finite-difference gradient checks in `f64`, and comparison
 //! with PyTorch fixtures. Shared by the test suite and `dmio selfcheck`.
 
 pub mod cases;
 pub mod fixtures;
 pub mod gradcheck;
+pub mod layer_cases;
+pub mod layer_check;
 pub mod report;
 
 /// The fixture directory of this source tree (`tests/fixtures`).

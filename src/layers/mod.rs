@@ -2,5 +2,12 @@
 //! the AdamW optimiser, gradient clipping and the learning-rate schedule.
 
 pub mod checkpoint;
+pub mod conv;
+pub mod module;
+pub mod norm;
 pub mod optim;
 pub mod schedule;
+
+pub use conv::{Conv, Conv2d, Conv3d, ConvSpec, Linear, WeightInit};
+pub use module::{Buffer, Entry, Init, ModeSwitch, Module, StateDict};
+pub use norm::{BatchNorm, ChannelLayerNorm};

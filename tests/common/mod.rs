@@ -137,3 +137,120 @@ macro_rules! op_case_tests {
         }
     };
 }
+
+/// The registered layer case called `name`; panics if there is none.
+pub fn layer_case<T: Float>(name: &str) -> dmio::check::layer_cases::LayerCase<T> {
+    dmio::check::layer_cases::all_layer_cases::<T>()
+        .into_iter()
+        .find(|c| c.name == name)
+        .unwrap_or_else(|| panic!("no layer case named {name:?}"))
+}
+
+/// The layer case against central finite differences in f64 over its inputs and parameters, on
+/// two seeds. Tolerance: `GRADCHECK_TOLERANCE` = 1e-7 (error model in `check::gradcheck`).
+pub fn check_layer_gradient(name: &str) {
+    use dmio::check::layer_check::layer_gradcheck;
+    let case = layer_case::<f64>(name);
+    for seed in [1, 2] {
+        let result = layer_gradcheck(&case, seed);
+        assert!(
+            result.max_error <= GRADCHECK_TOLERANCE,
+            "{name} (seed {seed}): gradient error {:.3e} over {} elements exceeds {GRADCHECK_TOLERANCE:e}",
+            result.max_error,
+            result.elements
+        );
+    }
+}
+
+/// The layer case against its PyTorch fixture (torch's weights, inputs and upstream gradient) in
+/// f32 and f64: output, input gradients and every parameter gradient. Tolerances as for ops.
+pub fn check_layer_fixture(name: &str) {
+    fn compare<T: Float>(name: &str) {
+        use dmio::check::layer_check::compare_layer_fixture;
+        let result = compare_layer_fixture(&layer_case::<T>(name), &default_fixture_dir())
+            .unwrap_or_else(|e| panic!("{name} ({}): {e}", T::NAME));
+        let (fwd_tol, grad_tol) = tolerances::<T>();
+        assert!(
+            result.forward_error <= fwd_tol && result.grad_error <= grad_tol,
+            "{name} ({}) vs torch {}: forward error {:.3e} (tol {fwd_tol:e}), gradient error {:.3e} (tol {grad_tol:e})",
+            T::NAME,
+            result.torch_version,
+            result.forward_error,
+            result.grad_error
+        );
+    }
+    compare::<f32>(name);
+    compare::<f64>(name);
+}
+
+/// Output and parameter gradients of a layer case in f32, as bits, on seeded parameters and inputs.
+fn layer_bits(name: &str) -> Vec<Vec<u32>> {
+    use dmio::check::layer_cases::randomize;
+    use dmio::layers::Init;
+    let case = layer_case::<f32>(name);
+    let built = (case.build)(&Init::new(5));
+    let mut r = rng(5);
+    randomize(&*built.module, &mut r);
+    let tape = Tape::new();
+    let leaves: Vec<Var<f32>> = case
+        .inputs
+        .iter()
+        .map(|i| tape.leaf(i.domain.sample(&i.shape, &mut r)))
+        .collect();
+    let out = (built.forward)(&tape, &leaves);
+    let bits = |t: &Tensor<f32>| t.data().iter().map(|v| v.to_bits()).collect::<Vec<u32>>();
+    let mut all = vec![bits(out.value())];
+    let grads = out.backward_with(normal(out.shape(), &mut r));
+    all.extend(leaves.iter().filter_map(|l| grads.get(l)).map(bits));
+    all.extend(
+        built
+            .module
+            .parameters()
+            .iter()
+            .filter_map(|p| p.grad())
+            .map(|g| bits(&g)),
+    );
+    all
+}
+
+/// A layer case gives the same bits (output, input and parameter gradients) with 1 and 2 threads.
+pub fn check_layer_deterministic(name: &str) {
+    let one = with_threads(1, || layer_bits(name));
+    let two = with_threads(2, || layer_bits(name));
+    assert!(one == two, "{name}: results differ between 1 and 2 threads");
+}
+
+/// For one family of layer cases, `layer_case_tests!(family_fn; name, ...)` makes a module per
+/// name with `gradcheck`, `torch_fixture` and `deterministic` tests, plus a test that the list
+/// is the family.
+#[macro_export]
+macro_rules! layer_case_tests {
+    ($family:path; $($name:ident),+ $(,)?) => {
+        $(
+            mod $name {
+                #[test]
+                fn gradcheck() {
+                    $crate::common::check_layer_gradient(stringify!($name));
+                }
+
+                #[test]
+                fn torch_fixture() {
+                    $crate::common::check_layer_fixture(stringify!($name));
+                }
+
+                #[test]
+                fn deterministic() {
+                    $crate::common::check_layer_deterministic(stringify!($name));
+                }
+            }
+        )+
+
+        #[test]
+        fn every_case_of_the_family_has_tests() {
+            let listed = [$(stringify!($name)),+];
+            let family: fn() -> Vec<dmio::check::layer_cases::LayerCase<f64>> = $family;
+            let registered: Vec<&str> = family().iter().map(|c| c.name).collect();
+            assert_eq!(listed.to_vec(), registered, "the test list and the case family differ");
+        }
+    };
+}

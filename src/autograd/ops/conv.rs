@@ -36,6 +36,38 @@ fn as_5d(op: &str, what: &str, shape: &[usize], ndim: usize) -> Vec<usize> {
 }
 
 impl<T: Float> Var<T> {
+    /// The convolution over the last `N` axes (`N` = 2: [`Var::conv2d`], `N` = 3:
+    /// [`Var::conv3d`]), for code that is generic over the number of spatial axes.
+    pub fn conv_nd<const N: usize>(
+        &self,
+        weight: &Var<T>,
+        bias: Option<&Var<T>>,
+        args: ConvArgs<N>,
+    ) -> Var<T> {
+        let op = format!("conv{N}d");
+        convolution(&op, Kind::Conv, N + 2, self, weight, bias, &args.to_3d())
+    }
+
+    /// The transposed convolution over the last `N` axes ([`Var::conv_transpose2d`],
+    /// [`Var::conv_transpose3d`]).
+    pub fn conv_transpose_nd<const N: usize>(
+        &self,
+        weight: &Var<T>,
+        bias: Option<&Var<T>>,
+        args: ConvArgs<N>,
+    ) -> Var<T> {
+        let op = format!("conv_transpose{N}d");
+        convolution(
+            &op,
+            Kind::Transposed,
+            N + 2,
+            self,
+            weight,
+            bias,
+            &args.to_3d(),
+        )
+    }
+
     /// 2-D convolution, `F.conv2d(x, weight, bias, stride, padding, dilation, groups)`:
     /// `x [B, Cin, H, W]`, `weight [Cout, Cin/groups, kH, kW]`, `bias [Cout]` →
     /// `[B, Cout, oH, oW]`, `o = floor((n + 2p − d(k−1) − 1)/s) + 1`.
