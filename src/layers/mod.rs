@@ -1,8 +1,9 @@
 //! Modules with named parameters, built only from differentiable ops, and what trains them:
-//! the AdamW optimiser, gradient clipping and the learning-rate schedule.
+//! losses, the AdamW optimiser, gradient clipping and the learning-rate schedule.
 
 pub mod checkpoint;
 pub mod conv;
+pub mod loss;
 pub mod module;
 pub mod norm;
 pub mod optim;

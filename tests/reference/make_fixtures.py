@@ -54,6 +54,7 @@ import torch
 
 import basic_cases
 import conv_cases
+import loss_cases
 import norm_pool_cases
 import sampling_cases
 from fixture_lib import OPS_DIR, REPO_ROOT, configure_torch, prune, write_cases
@@ -65,6 +66,7 @@ SECTIONS = [
     ("conv", conv_cases.CASES),
     ("norm_pool", norm_pool_cases.CASES),
     ("sampling", sampling_cases.CASES),
+    ("loss", loss_cases.CASES),
 ]
 
 

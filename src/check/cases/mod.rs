@@ -7,6 +7,7 @@
 
 pub mod basic;
 pub mod conv;
+pub mod loss;
 pub mod norm_pool;
 pub mod sampling;
 
@@ -101,6 +102,7 @@ pub fn all_cases<T: Float>() -> Vec<OpCase<T>> {
         conv::cases(),
         norm_pool::cases(),
         sampling::cases(),
+        loss::cases(),
     ];
     families.into_iter().flatten().collect()
 }

@@ -1,0 +1,104 @@
+//! The masked losses (`layers::loss`): against finite differences and torch (op cases in
+//! `check::cases::loss`), and their edge cases: an empty mask, non-finite ground truth at invalid
+//! pixels, identical maps.
+
+mod common;
+
+use common::assert_deterministic;
+use dmio::autograd::Tape;
+use dmio::check::cases::loss::{loss_mask, loss_target};
+use dmio::layers::loss::{l1_masked, smooth_l1_masked, ssim_loss_masked};
+use dmio::tensor::random::{rng, uniform};
+use dmio::tensor::Tensor;
+
+op_case_tests!(dmio::check::cases::loss::cases; smooth_l1_masked, l1_masked, ssim_masked);
+
+type Loss = fn(&dmio::autograd::Var<f64>, &Tensor<f64>, &Tensor<f64>) -> dmio::autograd::Var<f64>;
+
+fn ssim_192(
+    p: &dmio::autograd::Var<f64>,
+    g: &Tensor<f64>,
+    m: &Tensor<f64>,
+) -> dmio::autograd::Var<f64> {
+    ssim_loss_masked(p, g, m, 192.0)
+}
+
+const LOSSES: [(&str, Loss); 3] = [
+    ("smooth_l1", smooth_l1_masked),
+    ("l1", l1_masked),
+    ("ssim", ssim_192),
+];
+
+/// An empty mask gives a loss of exactly 0 and a gradient of exactly 0 (no 0/0 NaN), even when the
+/// ground truth is NaN and infinite everywhere.
+#[test]
+fn an_empty_mask_gives_zero_loss_and_zero_gradient() {
+    let shape = [1, 1, 6, 7];
+    let mut r = rng(3);
+    let pred = uniform::<f64>(&shape, 0.0, 50.0, &mut r);
+    let gt = Tensor::from_fn(
+        &shape,
+        |i| if i % 2 == 0 { f64::NAN } else { f64::INFINITY },
+    );
+    for (name, loss) in LOSSES {
+        let tape = Tape::new();
+        let p = tape.leaf(pred.clone());
+        let l = loss(&p, &gt, &Tensor::zeros(&shape));
+        assert_eq!(l.value().item(), 0.0, "{name}: loss");
+        let grads = l.backward();
+        let g = grads.get(&p).expect("gradient");
+        assert!(g.data().iter().all(|&v| v == 0.0), "{name}: gradient {g:?}");
+    }
+}
+
+/// Non-finite ground truth at invalid pixels does not reach the loss: the result equals the one
+/// with zeros there.
+#[test]
+fn invalid_ground_truth_values_never_reach_the_loss() {
+    let shape = [2, 1, 12, 13];
+    let mut r = rng(4);
+    let pred = uniform::<f64>(&shape, 0.0, 100.0, &mut r);
+    let gt = uniform::<f64>(&shape, 0.0, 100.0, &mut r);
+    let mask = loss_mask::<f64>(&shape);
+    let poisoned = gt.zip_same(&mask, "poison", |g, m| if m > 0.0 { g } else { f64::NAN });
+    for (name, loss) in LOSSES {
+        let tape = Tape::inference();
+        let p = tape.leaf(pred.clone());
+        let clean = loss(&p, &gt, &mask).value().item();
+        let dirty = loss(&p, &poisoned, &mask).value().item();
+        assert!(clean.is_finite() && clean > 0.0, "{name}: {clean}");
+        assert_eq!(
+            clean.to_bits(),
+            dirty.to_bits(),
+            "{name}: {clean} vs {dirty}"
+        );
+    }
+}
+
+/// SSIM of a map with itself is 1 at every pixel, so the loss is 0 (to rounding); L1 and smooth-L1
+/// of a perfect prediction are exactly 0.
+#[test]
+fn a_perfect_prediction_has_zero_loss() {
+    let shape = [1, 1, 14, 15];
+    let mut r = rng(5);
+    let gt = uniform::<f64>(&shape, 0.0, 150.0, &mut r);
+    let mask = Tensor::ones(&shape);
+    for (name, loss) in LOSSES {
+        let p = Tape::inference().leaf(gt.clone());
+        let l = loss(&p, &gt, &mask).value().item();
+        // SSIM: each pixel's ratio is 1 up to rounding of the local moments (~1e-16 relative).
+        assert!(l.abs() < 1e-12, "{name}: {l}");
+    }
+}
+
+#[test]
+fn losses_are_deterministic_across_thread_counts() {
+    let shape: &[usize] = &[2, 1, 64, 80];
+    let (gt, mask) = (loss_target::<f32>(shape), loss_mask::<f32>(shape));
+    assert_deterministic("ssim", &[shape], |x| {
+        ssim_loss_masked(&x[0], &gt, &mask, 4.0)
+    });
+    assert_deterministic("smooth_l1", &[shape], |x| {
+        smooth_l1_masked(&x[0], &gt, &mask)
+    });
+}
