@@ -1,8 +1,12 @@
-//! Strict checkpoint saving and loading of named parameters.
+//! Checkpoints of modules (parameters and buffers by state_dict name): round trips, strict
+//! loading, a state_dict written by PyTorch reproducing PyTorch's output, and seeded
+//! initialisation.
 
-use dmio::autograd::Param;
+use dmio::autograd::{Param, Tape};
 use dmio::check::default_fixture_dir;
+use dmio::check::fixtures::relative_error;
 use dmio::layers::checkpoint::{load_checkpoint, save_checkpoint};
+use dmio::layers::{BatchNorm, Conv2d, ConvSpec, Entry, Init, Linear, Module};
 use dmio::tensor::io::SafetensorsFile;
 use dmio::tensor::random::{normal, rng};
 use dmio::tensor::Tensor;
@@ -101,4 +105,164 @@ fn a_wrong_element_type_is_an_error() {
     let p = Param::new("0.bias", Tensor::<f64>::zeros(&[3]));
     let err = load_checkpoint(&path, &vec![p]).unwrap_err().to_string();
     assert!(err.contains("expected f64"), "{err}");
+}
+
+/// The torch script's `Sequential(Conv2d(2, 3, 3), BatchNorm2d(3), Flatten(), Linear(12, 4))`,
+/// written as a user of the library would write it.
+struct TinyNet {
+    conv: Conv2d<f32>,
+    bn: BatchNorm<f32>,
+    linear: Linear<f32>,
+}
+
+impl TinyNet {
+    fn new(init: &Init) -> Self {
+        Self {
+            conv: ConvSpec::new(2, 3, 3).build(&init.sub(0)),
+            bn: BatchNorm::new(&init.sub(1), 3, 2),
+            linear: Linear::new(&init.sub(3), 12, 4),
+        }
+    }
+
+    fn forward(&self, tape: &Tape<f32>, x: &dmio::autograd::Var<f32>) -> dmio::autograd::Var<f32> {
+        let y = self.bn.forward(tape, &self.conv.forward(tape, x));
+        let batch = y.shape()[0];
+        self.linear.forward(tape, &y.reshape(&[batch, 12]))
+    }
+}
+
+impl Module<f32> for TinyNet {
+    fn visit<'a>(&'a self, f: &mut dyn FnMut(Entry<'a, f32>)) {
+        self.conv.visit(f);
+        self.bn.visit(f);
+        self.linear.visit(f);
+    }
+}
+
+/// A state_dict saved by `safetensors.torch.save_file` (with `module.` keys and BatchNorm's
+/// counter) loads into the Rust module, which then gives torch's eval-mode output to f32
+/// rounding (tolerance 1e-5 relative to the largest output, as for op fixtures).
+#[test]
+fn a_torch_saved_state_dict_loads_into_a_module_and_reproduces_torch() {
+    let dir = default_fixture_dir().join("checkpoint");
+    let net = TinyNet::new(&Init::new(0));
+    load_checkpoint(dir.join("torch_state_dict.safetensors"), &net).unwrap();
+    net.set_training(false);
+    let io = SafetensorsFile::open(dir.join("torch_state_dict_io.safetensors")).unwrap();
+    let tape = Tape::inference();
+    let out = net.forward(&tape, &tape.leaf(io.tensor::<f32>("input").unwrap()));
+    let expected = io.tensor::<f32>("output").unwrap();
+    let err = relative_error(out.value(), &expected);
+    assert!(err <= 1e-5, "output differs from torch by {err:.3e}");
+    // The running statistics matter: with fresh ones (0 / 1) the output is far off.
+    let fresh = TinyNet::new(&Init::new(0));
+    load_checkpoint(dir.join("torch_state_dict.safetensors"), &fresh).unwrap();
+    fresh.bn.running_var.set_value(Tensor::ones(&[3]));
+    fresh.set_training(false);
+    let off = fresh.forward(&tape, &tape.leaf(io.tensor::<f32>("input").unwrap()));
+    assert!(relative_error(off.value(), &expected) > 1e-3);
+}
+
+/// Parameters and buffers (BatchNorm running statistics after a training step) survive a
+/// save/load round trip bit for bit, and so does the model's output.
+#[test]
+fn a_module_round_trip_keeps_parameters_and_buffers_bit_for_bit() {
+    let path = temp_path("module.safetensors");
+    let trained = TinyNet::new(&Init::new(1));
+    let mut r = rng(9);
+    let x = normal::<f32>(&[4, 2, 4, 4], &mut r);
+    let tape = Tape::inference();
+    trained.forward(&tape, &tape.leaf(x.clone())); // updates the running statistics
+    assert_ne!(bits(&trained.bn.running_mean.value()), vec![0; 3]);
+    let meta = [("preset".to_string(), "test".to_string())].into();
+    save_checkpoint(&path, &trained, &meta).unwrap();
+    let loaded = TinyNet::new(&Init::new(2));
+    let read_meta = load_checkpoint(&path, &loaded).unwrap();
+    assert_eq!(read_meta.get("preset").map(String::as_str), Some("test"));
+    let (a, b) = (trained.state_dict(), loaded.state_dict());
+    assert_eq!(a.keys().collect::<Vec<_>>(), b.keys().collect::<Vec<_>>());
+    for (name, value) in &a {
+        assert_eq!(bits(value), bits(&b[name]), "{name}");
+    }
+    for net in [&trained, &loaded] {
+        net.set_training(false);
+    }
+    let ya = trained.forward(&tape, &tape.leaf(x.clone()));
+    let yb = loaded.forward(&tape, &tape.leaf(x));
+    assert_eq!(bits(ya.value()), bits(yb.value()));
+    std::fs::remove_file(path).unwrap();
+}
+
+/// A missing buffer is reported like a missing parameter, by name and shape.
+#[test]
+fn strict_loading_reports_missing_buffers() {
+    let path = temp_path("no-buffers.safetensors");
+    let net = TinyNet::new(&Init::new(1));
+    let params = net.parameters();
+    save_checkpoint(&path, &params, &Default::default()).unwrap();
+    let err = load_checkpoint(&path, &net).unwrap_err().to_string();
+    for needle in [
+        "missing tensor \"1.running_mean\" (shape [3])",
+        "missing tensor \"1.running_var\" (shape [3])",
+    ] {
+        assert!(err.contains(needle), "error lacks {needle:?}: {err}");
+    }
+    std::fs::remove_file(path).unwrap();
+}
+
+/// The same seed gives the same model bit for bit, another seed another model, and the f32
+/// model is the f64 one rounded.
+#[test]
+fn initialisation_is_reproducible_from_the_seed() {
+    let build = |seed| TinyNet::new(&Init::new(seed)).state_dict();
+    let (a, b, c) = (build(7), build(7), build(8));
+    for (name, value) in &a {
+        assert_eq!(bits(value), bits(&b[name]), "{name}");
+    }
+    assert_ne!(bits(&a["0.weight"]), bits(&c["0.weight"]));
+    let wide: Conv2d<f64> = ConvSpec::new(2, 3, 3).build(&Init::new(7).sub(0));
+    let rounded: Tensor<f32> = wide.weight.value().cast();
+    assert_eq!(bits(&rounded), bits(&a["0.weight"]));
+}
+
+/// PyTorch's default bounds: weights and biases uniform in `±1/√fan_in`, with fan_in =
+/// `weight.size(1)·k²` — for a transposed convolution that is `Cout/groups·k²`. Checked on the
+/// extremes and the mean of large tensors (a uniform sample of n values has its max within
+/// about bound·(1 − 10/n) of the bound with overwhelming probability).
+#[test]
+fn default_initialisation_uses_torch_bounds() {
+    let init = Init::new(3);
+    let check = |what: &str, t: &Tensor<f64>, bound: f64| {
+        let max = t.data().iter().fold(0.0_f64, |m, v| m.max(v.abs()));
+        let mean = t.data().iter().sum::<f64>() / t.len() as f64;
+        assert!(
+            max <= bound && max > 0.98 * bound,
+            "{what}: max {max} vs {bound}"
+        );
+        assert!(mean.abs() < 0.05 * bound, "{what}: mean {mean}");
+    };
+    let conv: Conv2d<f64> = ConvSpec::new(16, 32, 3).build(&init.sub("conv"));
+    check(
+        "conv weight",
+        &conv.weight.value(),
+        1.0 / (16.0 * 9.0_f64).sqrt(),
+    );
+    let deconv: Conv2d<f64> = ConvSpec::new(32, 8, 4)
+        .transposed()
+        .build(&init.sub("deconv"));
+    assert_eq!(deconv.weight.value().shape(), [32, 8, 4, 4]);
+    check(
+        "deconv weight",
+        &deconv.weight.value(),
+        1.0 / (8.0 * 16.0_f64).sqrt(),
+    );
+    let linear = Linear::<f64>::new(&init.sub("fc"), 64, 500);
+    check("linear weight", &linear.weight.value(), 1.0 / 8.0);
+    check(
+        "linear bias",
+        &linear.bias.as_ref().unwrap().value(),
+        1.0 / 8.0,
+    );
+    assert_eq!(conv.weight.name(), "conv.weight");
+    assert_eq!(linear.bias.as_ref().unwrap().name(), "fc.bias");
 }
