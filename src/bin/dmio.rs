@@ -18,7 +18,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Run every op's f64 gradient check and PyTorch fixture comparison; exit 1 if any fails.
+    /// Run every op and layer case: f64 gradient check and PyTorch fixture comparison; exit 1 if any
+    /// fails.
     Selfcheck {
         /// Directory holding the fixtures (default: this source tree's tests/fixtures).
         #[arg(long)]
@@ -33,7 +34,7 @@ fn main() -> ExitCode {
             let rows = report::run(&dir);
             print!("{}", report::format_table(&rows));
             let failed = rows.iter().filter(|r| !r.ok()).count();
-            println!("{} ops, {failed} failed", rows.len());
+            println!("{} ops and layers, {failed} failed", rows.len());
             if failed == 0 {
                 ExitCode::SUCCESS
             } else {

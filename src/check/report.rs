@@ -1,8 +1,11 @@
-//! `dmio selfcheck`: every op case's gradient check and fixture comparisons, as one table.
+//! `dmio selfcheck`: every op case's and every layer case's gradient check and fixture
+//! comparisons, as one table.
 
 use super::cases::all_cases;
 use super::fixtures::{compare_fixture, tolerances, FixtureResult};
 use super::gradcheck::{gradcheck, GRADCHECK_TOLERANCE};
+use super::layer_cases::all_layer_cases;
+use super::layer_check::{compare_layer_fixture, layer_gradcheck};
 use crate::tensor::Float;
 use std::path::Path;
 
@@ -33,40 +36,51 @@ fn within<T: Float>(errors: &Result<(f64, f64), String>) -> bool {
     matches!(errors, Ok((f, g)) if *f <= fwd_tol && *g <= grad_tol)
 }
 
-fn fixture_errors<T: Float>(index: usize, dir: &Path) -> Result<(f64, f64), String> {
-    let cases = all_cases::<T>();
-    compare_fixture(&cases[index], dir)
-        .map(
-            |FixtureResult {
-                 forward_error,
-                 grad_error,
-                 ..
-             }| (forward_error, grad_error),
-        )
+fn errors(result: Result<FixtureResult, crate::tensor::TensorError>) -> Result<(f64, f64), String> {
+    result
+        .map(|r| (r.forward_error, r.grad_error))
         .map_err(|e| e.to_string())
 }
 
-/// Runs every case: the f64 gradient check and the f32 and f64 fixture comparisons.
+fn fixture_errors<T: Float>(index: usize, dir: &Path) -> Result<(f64, f64), String> {
+    errors(compare_fixture(&all_cases::<T>()[index], dir))
+}
+
+fn layer_fixture_errors<T: Float>(index: usize, dir: &Path) -> Result<(f64, f64), String> {
+    errors(compare_layer_fixture(&all_layer_cases::<T>()[index], dir))
+}
+
+/// Runs every op case and then every layer case: the f64 gradient check and the f32 and f64
+/// fixture comparisons.
 pub fn run(fixture_dir: &Path) -> Vec<Row> {
-    all_cases::<f64>()
-        .iter()
+    let ops = all_cases::<f64>()
+        .into_iter()
         .enumerate()
         .map(|(i, case)| Row {
             op: case.name,
-            gradcheck_error: gradcheck(case, SELFCHECK_SEED).max_error,
+            gradcheck_error: gradcheck(&case, SELFCHECK_SEED).max_error,
             f32: fixture_errors::<f32>(i, fixture_dir),
             f64: fixture_errors::<f64>(i, fixture_dir),
-        })
-        .collect()
+        });
+    let layers = all_layer_cases::<f64>()
+        .into_iter()
+        .enumerate()
+        .map(|(i, case)| Row {
+            op: case.name,
+            gradcheck_error: layer_gradcheck(&case, SELFCHECK_SEED).max_error,
+            f32: layer_fixture_errors::<f32>(i, fixture_dir),
+            f64: layer_fixture_errors::<f64>(i, fixture_dir),
+        });
+    ops.chain(layers).collect()
 }
 
-/// The table as text, one line per op, with the tolerances in the header.
+/// The table as text, one line per op or layer, with the tolerances in the header.
 pub fn format_table(rows: &[Row]) -> String {
     let (f32_fwd, f32_grad) = tolerances::<f32>();
     let (f64_fwd, _) = tolerances::<f64>();
     let mut out = format!(
         "{:<32} {:>10} {:>10} {:>10} {:>10} {:>10}  ok\n{:<32} {:>10.0e} {:>10.0e} {:>10.0e} {:>10.0e} {:>10.0e}\n",
-        "op", "gradcheck", "f32 fwd", "f32 grad", "f64 fwd", "f64 grad", "tolerance", GRADCHECK_TOLERANCE,
+        "op / layer", "gradcheck", "f32 fwd", "f32 grad", "f64 fwd", "f64 grad", "tolerance", GRADCHECK_TOLERANCE,
         f32_fwd, f32_grad, f64_fwd, f64_fwd,
     );
     for row in rows {
