@@ -1,1 +1,3 @@
-//! The DMIO network of the paper (issue 5).
+//! The DMIO network of the paper, one file per module (spec §2–§17).
+
+pub mod bridge;
