@@ -1,6 +1,8 @@
 //! Modules with named parameters, built only from differentiable ops, and what trains them:
 //! losses, the AdamW optimiser, gradient clipping and the learning-rate schedule.
 
+pub mod agent_attention;
+pub mod channel_attention;
 pub mod checkpoint;
 pub mod conv;
 pub mod loss;
