@@ -1,3 +1,5 @@
 //! The DMIO network of the paper, one file per module (spec §2–§17).
 
 pub mod bridge;
+pub mod geometry;
+pub mod upsample;
