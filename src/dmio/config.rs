@@ -1,0 +1,262 @@
+//! The network configuration: every switch of the paper's ablation (Table 1), the bridge and its
+//! schedule, iteration counts and channel widths, with the presets `igev`, `dmio` and `tiny`
+//! (spec §22 default table; the `tiny` widths are ours). A config travels with every checkpoint
+//! as JSON and is validated on load, naming the bad field.
+
+use super::bridge::{BridgeForm, Schedule};
+use std::fmt;
+
+/// How the update operator's output becomes the next disparity.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum UpdateRule {
+    /// IGEV: `δ_{k+1} = δ_k + Δ_k` (spec §15.1).
+    Residual,
+    /// DMIO: `d_{k+1} = D0 + v_k` (spec §15.3–15.4, Eq. (11)).
+    Bridge,
+}
+
+/// What the disparity input of each training iteration is (spec A4).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TrainingMode {
+    /// The bridge state built from the ground truth (spec §15.3, ours).
+    TeacherForced,
+    /// The detached previous prediction (IGEV-style).
+    SelfFed,
+}
+
+/// Channel widths (spec §5–§14 at the full size).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Widths {
+    /// MobileNetV2 channel multiplier (timm rounding to multiples of 8).
+    pub mobilenet_multiplier: f64,
+    /// `stem_2`, `stem_4` output channels.
+    pub stem: [usize; 2],
+    /// Group-wise correlation groups; the hourglass widths are `2g, 4g, 6g`.
+    pub groups: usize,
+    /// Context encoder widths: conv1/layer1, layer2, layer3..5; the last is also the hidden and
+    /// context dimension of the GRUs.
+    pub context: [usize; 3],
+    /// Motion-encoder branch widths.
+    pub motion: usize,
+    /// Hidden width of the disparity head.
+    pub head: usize,
+    /// Mask-feature channels of the upsampler.
+    pub mask: usize,
+    /// Output channels of `spx_4`.
+    pub spx4: usize,
+    /// Heads of the channel and agent attentions.
+    pub heads: usize,
+    /// Agent-attention pooling grid `P` (`P²` agents).
+    pub agent_grid: usize,
+    /// Hidden width of the time encoder's MLP.
+    pub time_hidden: usize,
+}
+
+/// Everything that fixes a network's graph and its iteration loop.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Config {
+    /// The preset this config started from (informative).
+    pub preset: String,
+    pub channel_attention: bool,
+    pub ffn: bool,
+    pub smish: bool,
+    pub time_encoder: bool,
+    pub agent_attention: bool,
+    pub hide_free: bool,
+    pub update: UpdateRule,
+    pub bridge: BridgeForm,
+    pub schedule: Schedule,
+    pub training: TrainingMode,
+    /// Spec §15.4's optional re-projection onto the bridge at inference.
+    pub reproject: bool,
+    pub train_iters: usize,
+    pub infer_iters: usize,
+    /// Maximum disparity at full resolution; `max_disp/4` levels at 1/4.
+    pub max_disp: usize,
+    pub widths: Widths,
+}
+
+/// A config that cannot be used: the field at fault and why.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ConfigError {
+    pub field: String,
+    pub problem: String,
+}
+
+impl fmt::Display for ConfigError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "config field {:?}: {}", self.field, self.problem)
+    }
+}
+
+impl std::error::Error for ConfigError {}
+
+fn bad(field: &str, problem: impl Into<String>) -> ConfigError {
+    ConfigError {
+        field: field.to_string(),
+        problem: problem.into(),
+    }
+}
+
+impl Config {
+    /// IGEV-Stereo with every DMIO addition off: the paper's baseline (Table 1).
+    pub fn igev() -> Self {
+        Self {
+            preset: "igev".into(),
+            channel_attention: false,
+            ffn: false,
+            smish: false,
+            time_encoder: false,
+            agent_attention: false,
+            hide_free: false,
+            update: UpdateRule::Residual,
+            bridge: BridgeForm::Linear,
+            schedule: Schedule::default(),
+            training: TrainingMode::SelfFed,
+            reproject: false,
+            train_iters: 22,
+            infer_iters: 32,
+            max_disp: 192,
+            widths: Widths {
+                mobilenet_multiplier: 1.0,
+                stem: [32, 48],
+                groups: 8,
+                context: [64, 96, 128],
+                motion: 64,
+                head: 256,
+                mask: 32,
+                spx4: 24,
+                heads: 4,
+                agent_grid: 7,
+                time_hidden: 512,
+            },
+        }
+    }
+
+    /// The full DMIO model (spec §22 default table).
+    pub fn dmio() -> Self {
+        Self {
+            preset: "dmio".into(),
+            channel_attention: true,
+            smish: true,
+            time_encoder: true,
+            agent_attention: true,
+            update: UpdateRule::Bridge,
+            training: TrainingMode::TeacherForced,
+            ..Self::igev()
+        }
+    }
+
+    /// The DMIO graph with narrow channels and max disparity 96, small enough to train on two
+    /// cores (ours).
+    pub fn tiny() -> Self {
+        Self {
+            preset: "tiny".into(),
+            train_iters: 8,
+            infer_iters: 8,
+            max_disp: 96,
+            widths: Widths {
+                mobilenet_multiplier: 0.5,
+                stem: [16, 16],
+                groups: 8,
+                context: [32, 48, 64],
+                motion: 32,
+                head: 64,
+                mask: 16,
+                spx4: 16,
+                heads: 4,
+                agent_grid: 7,
+                time_hidden: 256,
+            },
+            ..Self::dmio()
+        }
+    }
+
+    /// The preset called `name`.
+    pub fn preset(name: &str) -> Result<Self, ConfigError> {
+        match name {
+            "igev" => Ok(Self::igev()),
+            "dmio" => Ok(Self::dmio()),
+            "tiny" => Ok(Self::tiny()),
+            other => Err(bad(
+                "preset",
+                format!("unknown preset {other:?} (igev, dmio, tiny)"),
+            )),
+        }
+    }
+
+    /// The hidden (= context) dimension of the GRUs.
+    pub fn hidden(&self) -> usize {
+        self.widths.context[2]
+    }
+
+    /// Disparity levels at 1/4 resolution.
+    pub fn disparity_levels(&self) -> usize {
+        self.max_disp / 4
+    }
+
+    /// Checks that the numbers fit together; the error names the first bad field.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let w = &self.widths;
+        let positive = [
+            ("widths.stem", w.stem[0].min(w.stem[1])),
+            ("widths.groups", w.groups),
+            (
+                "widths.context",
+                w.context.iter().copied().min().unwrap_or(0),
+            ),
+            ("widths.motion", w.motion),
+            ("widths.head", w.head),
+            ("widths.mask", w.mask),
+            ("widths.spx4", w.spx4),
+            ("widths.heads", w.heads),
+            ("widths.agent_grid", w.agent_grid),
+            ("widths.time_hidden", w.time_hidden),
+            ("train_iters", self.train_iters),
+            ("infer_iters", self.infer_iters),
+        ];
+        if let Some((field, _)) = positive.iter().find(|(_, v)| *v == 0) {
+            return Err(bad(field, "must be at least 1"));
+        }
+        if !(w.mobilenet_multiplier > 0.0 && w.mobilenet_multiplier <= 4.0) {
+            return Err(bad("widths.mobilenet_multiplier", "must be in (0, 4]"));
+        }
+        if self.max_disp == 0 || self.max_disp % 32 != 0 {
+            return Err(bad(
+                "max_disp",
+                format!(
+                    "{} is not a positive multiple of 32 (the hourglass halves max_disp/4 three times)",
+                    self.max_disp
+                ),
+            ));
+        }
+        if !self.hidden().is_multiple_of(w.heads) {
+            return Err(bad(
+                "widths.heads",
+                format!(
+                    "{} heads do not divide the hidden width {}",
+                    w.heads,
+                    self.hidden()
+                ),
+            ));
+        }
+        if self.hidden() < 2 {
+            return Err(bad("widths.context", "the hidden width must be at least 2"));
+        }
+        if self.ffn && !self.channel_attention {
+            return Err(bad("ffn", "the FFN sits inside the channel attention"));
+        }
+        if self.time_encoder != (self.update == UpdateRule::Bridge) {
+            return Err(bad(
+                "update",
+                "the bridge update rule and the time encoder go together",
+            ));
+        }
+        if let Schedule::Sigmoid { start, end, tau } = self.schedule {
+            if !(tau > 0.0 && end > start) {
+                return Err(bad("schedule", "sigmoid needs tau > 0 and end > start"));
+            }
+        }
+        Ok(())
+    }
+}
