@@ -221,7 +221,7 @@ impl Config {
         if !(w.mobilenet_multiplier > 0.0 && w.mobilenet_multiplier <= 4.0) {
             return Err(bad("widths.mobilenet_multiplier", "must be in (0, 4]"));
         }
-        if self.max_disp == 0 || self.max_disp % 32 != 0 {
+        if self.max_disp == 0 || !self.max_disp.is_multiple_of(32) {
             return Err(bad(
                 "max_disp",
                 format!(

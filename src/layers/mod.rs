@@ -5,11 +5,13 @@ pub mod agent_attention;
 pub mod channel_attention;
 pub mod checkpoint;
 pub mod conv;
+pub mod gru;
 pub mod loss;
 pub mod module;
 pub mod norm;
 pub mod optim;
 pub mod schedule;
+pub mod time_encoder;
 
 pub use conv::{Conv, Conv2d, Conv3d, ConvSpec, Linear, WeightInit};
 pub use module::{Buffer, Entry, Init, ModeSwitch, Module, StateDict};
