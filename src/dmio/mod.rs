@@ -4,4 +4,5 @@ pub mod bridge;
 pub mod config;
 mod config_json;
 pub mod geometry;
+pub mod update;
 pub mod upsample;
