@@ -2,11 +2,13 @@
 //! losses, the AdamW optimiser, gradient clipping and the learning-rate schedule.
 
 pub mod agent_attention;
+pub mod blocks;
 pub mod channel_attention;
 pub mod checkpoint;
 pub mod conv;
 pub mod gru;
 pub mod loss;
+pub mod mobilenet;
 pub mod module;
 pub mod norm;
 pub mod optim;
