@@ -51,7 +51,8 @@ fn bad_configs_name_the_field_at_fault() {
         f(&mut v);
         Config::from_json(&v.to_string()).unwrap_err()
     };
-    let cases: Vec<(&str, Box<dyn Fn(&mut serde_json::Value)>)> = vec![
+    type Edit = Box<dyn Fn(&mut serde_json::Value)>;
+    let cases: Vec<(&str, Edit)> = vec![
         ("max_disp", Box::new(|v| v["max_disp"] = 100.into())),
         (
             "widths.heads",

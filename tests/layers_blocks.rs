@@ -263,7 +263,7 @@ fn spec_checkpoint_names_and_shapes() {
 /// `norm3` and `downsample.1` are one BatchNorm registered twice (spec §3.4): listed in torch's
 /// state_dict order (`norm3.*` before `downsample.0.*`, then `downsample.1.*`), saved under both
 /// names with equal values, learnt once (`parameters()` holds `norm3` only, as torch's
-/// `named_parameters()`); loading needs `norm3.*` and accepts `downsample.1.*` without needing it.
+/// `named_parameters()`); loading takes either name.
 #[test]
 fn residual_block_shared_norm_under_two_names() {
     let build = |seed| {
@@ -306,13 +306,19 @@ fn residual_block_shared_norm_under_two_names() {
         "{params:?}"
     );
 
-    // Both names, or only the primary: accepted, and every value arrives.
+    // Both names, only the primary or only the alias (spec §3.4: "load either one"): accepted,
+    // and every value arrives.
+    let alias_only: BTreeMap<_, _> = state
+        .iter()
+        .filter(|(k, _)| !k.starts_with("norm3."))
+        .map(|(k, v)| (k.clone(), v.clone()))
+        .collect();
     let without_alias: BTreeMap<_, _> = state
         .iter()
         .filter(|(k, _)| !k.starts_with("downsample.1."))
         .map(|(k, v)| (k.clone(), v.clone()))
         .collect();
-    for source in [&state, &without_alias] {
+    for source in [&state, &without_alias, &alias_only] {
         let other = build(2);
         assert_ne!(
             other.state_dict()["norm3.weight"].data(),
@@ -323,14 +329,17 @@ fn residual_block_shared_norm_under_two_names() {
             assert_eq!(other.state_dict()[name].data(), value.data(), "{name}");
         }
     }
-    // Only the alias: the primary name is missing.
-    let alias_only: BTreeMap<_, _> = state
+    // Neither name: missing, reported under the primary name.
+    let neither: BTreeMap<_, _> = alias_only
         .iter()
-        .filter(|(k, _)| !k.starts_with("norm3."))
+        .filter(|(k, _)| !k.starts_with("downsample.1."))
         .map(|(k, v)| (k.clone(), v.clone()))
         .collect();
-    let err = load_state_dict(&build(2), &alias_only).expect_err("norm3 is required");
-    assert!(err.to_string().contains("norm3.weight"), "{err}");
+    let err = load_state_dict(&build(2), &neither).expect_err("norm3 is required");
+    assert!(
+        err.to_string().contains("missing tensor \"norm3.weight\""),
+        "{err}"
+    );
 }
 
 /// BatchNorm inside BasicConv updates its running statistics in training mode (momentum 0.1,

@@ -3,6 +3,12 @@
 pub mod bridge;
 pub mod config;
 mod config_json;
+pub mod context;
+pub mod cost_volume;
+pub mod feature;
 pub mod geometry;
+pub mod inference;
+pub mod loss;
+pub mod model;
 pub mod update;
 pub mod upsample;

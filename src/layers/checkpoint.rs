@@ -5,7 +5,7 @@
 //! element type, and the file may hold nothing else except the keys PyTorch adds that carry no
 //! state we use (`num_batches_tracked`). A `module.` prefix (IGEV trains under `DataParallel`) is
 //! stripped. Aliases (a module registered under two names) are written under both names and
-//! accepted, not required, when loading. All problems are reported at once, naming each tensor and both shapes, and nothing is
+//! loaded from either (spec §3.4: `norm3` = `downsample.1`). All problems are reported at once, naming each tensor and both shapes, and nothing is
 //! assigned unless all checks pass. Writes are atomic ([`write_safetensors`]).
 
 use super::module::{Entry, Module};
@@ -60,48 +60,68 @@ pub fn load_state_dict<T: Float>(
     load_from(module, &source, |key| Ok(state[key].clone()))
 }
 
-/// The strict load: `source` maps each state_dict name to the key `read` takes.
+/// The name and shape of a parameter or buffer entry (`None` for a mode switch).
+fn named_shape<T: Float>(entry: &Entry<'_, T>) -> Option<(String, Vec<usize>)> {
+    match entry {
+        Entry::Param(p) => Some((p.name().to_string(), p.value().shape().to_vec())),
+        Entry::Buffer(b) => Some((b.name().to_string(), b.value().shape().to_vec())),
+        Entry::Mode(_) => None,
+        Entry::Alias(_, of) => named_shape(of),
+    }
+}
+
+/// The strict load: `source` maps each state_dict name to the key `read` takes. A tensor that a
+/// module lists under two names (an alias) may come from either; the file must have one of them.
 fn load_from<T: Float>(
     module: &dyn Module<T>,
     source: &BTreeMap<String, String>,
     read: impl Fn(&str) -> Result<Tensor<T>, TensorError>,
 ) -> Result<(), TensorError> {
-    let mut problems = Vec::new();
-    let mut loaded: Vec<(String, Tensor<T>)> = Vec::new();
-    let mut wanted = BTreeSet::new();
-    module.visit(&mut |entry| {
-        let (name, expected) = match entry {
-            Entry::Param(p) => (p.name().to_string(), p.value().shape().to_vec()),
-            Entry::Buffer(b) => (b.name().to_string(), b.value().shape().to_vec()),
-            Entry::Mode(_) => return,
-            Entry::Alias(name, _) => {
-                wanted.insert(name);
-                return;
+    // Every tensor once, by its own name, with the names it may be read from.
+    let mut tensors: Vec<(String, Vec<usize>, Vec<String>)> = Vec::new();
+    let mut aliases: BTreeMap<String, String> = BTreeMap::new();
+    module.visit(&mut |entry| match &entry {
+        Entry::Alias(alias, of) => {
+            if let Some((name, _)) = named_shape(of) {
+                aliases.insert(alias.clone(), name);
             }
-        };
-        match source.get(&name) {
-            None => problems.push(format!("missing tensor {name:?} (shape {expected:?})")),
-            Some(key) => match read(key) {
-                Ok(t) if t.shape() == expected => loaded.push((name.clone(), t)),
-                Ok(t) => problems.push(format!(
-                    "tensor {name:?} has shape {:?}, the model needs {expected:?}",
-                    t.shape()
-                )),
-                Err(e) => problems.push(e.to_string()),
-            },
         }
-        wanted.insert(name);
+        _ => {
+            if let Some((name, shape)) = named_shape(&entry) {
+                tensors.push((name.clone(), shape, vec![name]));
+            }
+        }
     });
-    for name in source
-        .keys()
-        .filter(|n| !wanted.contains(*n) && !ignored(n))
-    {
+    for (alias, name) in &aliases {
+        if let Some(t) = tensors.iter_mut().find(|t| &t.0 == name) {
+            t.2.push(alias.clone());
+        }
+    }
+    let mut problems = Vec::new();
+    let mut values: BTreeMap<String, Tensor<T>> = BTreeMap::new();
+    for (name, expected, names) in &tensors {
+        let Some(key) = names.iter().find_map(|n| source.get(n)) else {
+            problems.push(format!("missing tensor {name:?} (shape {expected:?})"));
+            continue;
+        };
+        match read(key) {
+            Ok(t) if t.shape() == expected.as_slice() => {
+                values.insert(name.clone(), t);
+            }
+            Ok(t) => problems.push(format!(
+                "tensor {name:?} has shape {:?}, the model needs {expected:?}",
+                t.shape()
+            )),
+            Err(e) => problems.push(e.to_string()),
+        }
+    }
+    let wanted: BTreeSet<&String> = tensors.iter().flat_map(|t| &t.2).collect();
+    for name in source.keys().filter(|n| !wanted.contains(n) && !ignored(n)) {
         problems.push(format!("unexpected tensor {name:?}"));
     }
     if !problems.is_empty() {
         return Err(TensorError(problems.join("; ")));
     }
-    let mut values: BTreeMap<String, Tensor<T>> = loaded.into_iter().collect();
     module.visit(&mut |entry| match entry {
         Entry::Param(p) => p.set_value(values.remove(p.name()).expect("checked above")),
         Entry::Buffer(b) => b.set_value(values.remove(b.name()).expect("checked above")),

@@ -1,0 +1,87 @@
+//! The assembled network (spec §2): parameter counts of the presets against spec §20.1/§20.6 and
+//! the independent PyTorch mirror, inference shapes with padding, and the loss on a training
+//! forward.
+
+use dmio::autograd::Tape;
+use dmio::dmio::config::Config;
+use dmio::dmio::inference::{crop, pad_replicate, padding};
+use dmio::dmio::loss::total_loss;
+use dmio::dmio::model::Dmio;
+use dmio::layers::Module;
+use dmio::tensor::random::{rng, uniform};
+use dmio::tensor::Tensor;
+
+/// IGEV: 12,598,114 (spec §20.1); DMIO: + 442,772 = 13,040,886 (§20.6); tiny: 3,569,302 (the
+/// count printed by the PyTorch mirror, tests/reference/mirror, for config.md's tiny widths).
+#[test]
+fn parameter_counts_of_the_presets() {
+    let count = |c: Config| Dmio::<f32>::new(c, 0).parameter_count();
+    assert_eq!(count(Config::igev()), 12_598_114);
+    assert_eq!(count(Config::dmio()), 13_040_886);
+    assert_eq!(count(Config::tiny()), 3_569_302);
+}
+
+/// Every IGEV tensor name exists in DMIO with the same shape (DMIO only adds, §20.6), so IGEV
+/// checkpoints warm-start DMIO by name.
+#[test]
+fn dmio_extends_igev_by_name() {
+    let igev = Dmio::<f32>::new(Config::igev(), 0).state_dict();
+    let dmio = Dmio::<f32>::new(Config::dmio(), 0).state_dict();
+    for (name, t) in &igev {
+        assert_eq!(dmio.get(name).map(|d| d.shape()), Some(t.shape()), "{name}");
+    }
+    assert!(dmio.len() > igev.len());
+}
+
+#[test]
+fn padding_matches_igev_input_padder() {
+    // Spec §4: KITTI 375×1242 → 384×1248, top 4, bottom 5, left 3, right 3.
+    assert_eq!(padding(375, 1242), (4, 5, 3, 3));
+    assert_eq!(padding(64, 128), (0, 0, 0, 0));
+    let x = Tensor::from_fn(&[1, 1, 2, 3], |i| i as f64);
+    let padded = pad_replicate(&x, (1, 0, 2, 1));
+    assert_eq!(padded.shape(), [1, 1, 3, 6]);
+    assert_eq!(&padded.data()[..6], &[0.0, 0.0, 0.0, 1.0, 2.0, 2.0]);
+    assert_eq!(crop(&padded, (1, 0, 2, 1)).data(), x.data());
+}
+
+/// The tiny model end to end on a small pair: inference keeps the input size (padding and crop),
+/// and the training forward gives finite losses whose backward reaches every module.
+#[test]
+fn tiny_model_runs_forward_and_backward() {
+    let config = Config::tiny();
+    let net = Dmio::<f32>::new(config.clone(), 1);
+    let mut r = rng(2);
+    let image = |r: &mut _| uniform::<f32>(&[1, 3, 64, 96], 0.0, 255.0, r);
+    let (left, right) = (image(&mut r), image(&mut r));
+    net.set_training(false);
+    let out = net.infer(&left.clone(), &right.clone(), 2);
+    assert_eq!(out.shape(), [1, 1, 64, 96]);
+    assert!(out.data().iter().all(|v| v.is_finite()));
+
+    net.set_training(true);
+    net.freeze_batch_norms_2d();
+    let gt = Tensor::full(&[1, 1, 64, 96], 10.0);
+    let valid = Tensor::ones(&[1, 1, 64, 96]);
+    let tape = Tape::new();
+    let times = vec![vec![0.1], vec![0.6]];
+    let fwd = net.train_forward(&tape, &left, &right, &gt, &valid, 2, &times);
+    assert_eq!(fwd.disp_full.len(), 2);
+    let loss = total_loss(&fwd.d0_full, &fwd.disp_full, &gt, &valid, config.max_disp);
+    assert!(loss.total.value().item().is_finite());
+    loss.total.backward();
+    let params = net.parameters();
+    let with_grad = params.iter().filter(|p| p.grad().is_some()).count();
+    // The unused BatchNorm of conv1_up (spec §20.1) gets none; the zero-initialised time
+    // projections receive gradient only once t_e is non-zero (§18.5), so they are exempt too.
+    let missing: Vec<_> = params
+        .iter()
+        .filter(|p| p.grad().is_none())
+        .map(|p| p.name().to_string())
+        .filter(|n| !n.contains("conv1_up.bn") && !n.contains("time_proj"))
+        .collect();
+    assert!(
+        missing.is_empty(),
+        "{with_grad} with gradient; none for {missing:?}"
+    );
+}
