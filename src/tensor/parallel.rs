@@ -50,15 +50,24 @@ pub fn for_each_row<T: Float>(out: &mut [T], row_len: usize, f: impl Fn(usize, &
 }
 
 /// Sum of `values` in a fixed association: sequential within chunks of [`CHUNK`], chunks in
-/// parallel, partial sums added in chunk order.
+/// parallel, partial sums added in chunk order. The accumulator is `f64` whatever `T` is, so an
+/// `f32` sum of many terms keeps its precision (cancelling sums, as in a normalisation's
+/// backward, would otherwise lose digits that PyTorch's blocked sums keep); the result is rounded
+/// once.
 pub fn sum<T: Float>(values: &[T]) -> T {
+    T::from_f64_lossy(sum_f64(values))
+}
+
+/// [`sum`] before the final rounding.
+pub fn sum_f64<T: Float>(values: &[T]) -> f64 {
     if values.len() <= CHUNK {
         return sequential_sum(values);
     }
-    let partials: Vec<T> = values.par_chunks(CHUNK).map(sequential_sum).collect();
-    sequential_sum(&partials)
+    let partials: Vec<f64> = values.par_chunks(CHUNK).map(sequential_sum).collect();
+    partials.iter().sum()
 }
 
-fn sequential_sum<T: Float>(values: &[T]) -> T {
-    values.iter().fold(T::zero(), |acc, &v| acc + v)
+/// `Σ v` over `values` in order, accumulated in `f64`.
+pub fn sequential_sum<T: Float>(values: &[T]) -> f64 {
+    values.iter().fold(0.0, |acc, &v| acc + v.to_f64_exact())
 }

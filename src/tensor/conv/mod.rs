@@ -181,7 +181,7 @@ fn columns<T>(data: &[T], rows: usize, ld: usize, p0: usize, p1: usize) -> MatRe
 }
 
 /// `s[c] = Σ_b Σ_o g[b, c, o]` for `g [B, C, …]` with `channels = C`: the bias gradient. One task
-/// per channel, each summing samples then positions in order.
+/// per channel, each summing samples then positions in order, in `f64` (rounded once).
 pub fn channel_sums<T: Float>(g: &Tensor<T>, channels: usize) -> Tensor<T> {
     let batch = g.shape().first().copied().unwrap_or(0);
     if g.ndim() < 2 || g.shape()[1] != channels {
@@ -194,10 +194,11 @@ pub fn channel_sums<T: Float>(g: &Tensor<T>, channels: usize) -> Tensor<T> {
     let sums = (0..channels)
         .into_par_iter()
         .map(|c| {
-            (0..batch).fold(T::zero(), |acc, b| {
+            let total = (0..batch).fold(0.0, |acc, b| {
                 let row = &g.data()[(b * channels + c) * len..][..len];
-                row.iter().fold(acc, |a, &v| a + v)
-            })
+                row.iter().fold(acc, |a, &v| a + v.to_f64_exact())
+            });
+            T::from_f64_lossy(total)
         })
         .collect();
     Tensor::new(&[channels], sums)

@@ -149,9 +149,15 @@ pub fn channel_normalize_backward<T: Float>(
             xs.iter()
                 .zip(gs)
                 .zip(stats)
-                .fold(T::zero(), |a, ((&xv, &gv), (&m, &rs))| a + f(xv, gv, m, rs))
+                .fold(0.0, |a, ((&xv, &gv), (&m, &rs))| {
+                    a + f(xv, gv, m, rs).to_f64_exact()
+                })
         });
-        sum_over_batch(&sums, c)
+        let totals: Vec<f64> = sum_over_batch(&sums, c);
+        totals
+            .into_iter()
+            .map(T::from_f64_lossy)
+            .collect::<Vec<T>>()
     };
     let weight_grad = per_plane(&|xv, gv, m, rs| gv * normalized(xv, m, rs, centred));
     let bias_grad = per_plane(&|_, gv, _, _| gv);

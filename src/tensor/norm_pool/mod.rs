@@ -30,25 +30,23 @@ pub fn batch_channel_rest(op: &str, shape: &[usize]) -> (usize, usize, usize) {
 }
 
 /// For each of `planes` consecutive planes of `len` elements, `Σ_k term(plane, range_k)` where the
-/// ranges `range_k` cut `0..len` into chunks of [`CHUNK`]. `term` sums its range sequentially; the
-/// chunks run in parallel and are added in chunk order, so the association depends only on `len`.
-pub fn plane_sums<T: Float>(
+/// ranges `range_k` cut `0..len` into chunks of [`CHUNK`]. `term` sums its range sequentially in
+/// `f64` (see [`crate::tensor::parallel::sum`] for why); the chunks run in parallel and are added
+/// in chunk order, so the association depends only on `len`.
+pub fn plane_sums(
     planes: usize,
     len: usize,
-    term: impl Fn(usize, Range<usize>) -> T + Sync,
-) -> Vec<T> {
+    term: impl Fn(usize, Range<usize>) -> f64 + Sync,
+) -> Vec<f64> {
     let per_plane = len.div_ceil(CHUNK).max(1);
-    let partials: Vec<T> = (0..planes * per_plane)
+    let partials: Vec<f64> = (0..planes * per_plane)
         .into_par_iter()
         .map(|t| {
             let (plane, k) = (t / per_plane, t % per_plane);
             term(plane, k * CHUNK..((k + 1) * CHUNK).min(len))
         })
         .collect();
-    partials
-        .chunks(per_plane)
-        .map(|p| p.iter().fold(T::zero(), |acc, &v| acc + v))
-        .collect()
+    partials.chunks(per_plane).map(|p| p.iter().sum()).collect()
 }
 
 /// `Σ_b values[b·C + c]` for every channel `c`, summed over `b` in order (`values` is `[B, C]`).

@@ -4,6 +4,7 @@
 
 use super::{batch_channel_rest, plane_sums, sum_over_batch};
 use crate::tensor::parallel::for_each_row;
+use crate::tensor::parallel::sequential_sum;
 use crate::tensor::{lit, Float, Tensor};
 
 /// `eps` of every BatchNorm and InstanceNorm of the network (PyTorch's default; spec §1.2, §5).
@@ -145,26 +146,30 @@ pub fn moments<T: Float>(x: &Tensor<T>, dims: NormDims, groups: Groups) -> Momen
     let (s, data) = (dims.spatial, x.data());
     let count = dims.count(groups);
     let planes = dims.batch * dims.channels;
-    let sums = plane_sums(planes, s, |p, r| {
-        let xs = &data[p * s..][r];
-        xs.iter().fold(T::zero(), |a, &v| a + v)
-    });
-    let n = T::from_usize(count).expect("count fits the float type");
-    let mean: Vec<T> = dims
+    let sums = plane_sums(planes, s, |p, r| sequential_sum(&data[p * s..][r]));
+    let mean: Vec<f64> = dims
         .combine(groups, sums)
         .into_iter()
-        .map(|v| v / n)
+        .map(|v| v / count as f64)
         .collect();
     let squares = plane_sums(planes, s, |p, r| {
         let m = mean[dims.group(groups, p)];
         let xs = &data[p * s..][r];
-        xs.iter().fold(T::zero(), |a, &v| a + (v - m) * (v - m))
+        xs.iter().fold(0.0, |a, &v| {
+            let d = v.to_f64_exact() - m;
+            a + d * d
+        })
     });
     Moments {
-        sq_dev: dims.combine(groups, squares),
-        mean,
+        sq_dev: to_float(dims.combine(groups, squares)),
+        mean: to_float(mean),
         count,
     }
+}
+
+/// `f64` statistics rounded to the element type.
+fn to_float<T: Float>(values: Vec<f64>) -> Vec<T> {
+    values.into_iter().map(T::from_f64_lossy).collect()
 }
 
 /// `y = (x - μ_g)·ρ_g·w_c + β_c` for every element of plane `(b, c)` in group `g`; `w` = 1 and
@@ -219,22 +224,25 @@ pub fn normalize_backward<T: Float>(
 ) -> NormGrads<T> {
     let (s, xd, gd) = (dims.spatial, x.data(), g.data());
     let planes = dims.batch * dims.channels;
-    let sum_g = plane_sums(planes, s, |p, r| {
-        let gs = &gd[p * s..][r];
-        gs.iter().fold(T::zero(), |a, &v| a + v)
-    });
+    let sum_g = plane_sums(planes, s, |p, r| sequential_sum(&gd[p * s..][r]));
     let sum_gx = plane_sums(planes, s, |p, r| {
         let gi = dims.group(groups, p);
         let (m, rs) = (mean[gi], rstd[gi]);
         let (gs, xs) = (&gd[p * s..][r.clone()], &xd[p * s..][r]);
-        gs.iter()
-            .zip(xs)
-            .fold(T::zero(), |a, (&gv, &xv)| a + gv * ((xv - m) * rs))
+        gs.iter().zip(xs).fold(0.0, |a, (&gv, &xv)| {
+            a + (gv * ((xv - m) * rs)).to_f64_exact()
+        })
     });
-    let bias_grad = sum_over_batch(&sum_g, dims.channels);
-    let weight_grad = sum_over_batch(&sum_gx, dims.channels);
-    let (group_g, group_gx) = (dims.combine(groups, sum_g), dims.combine(groups, sum_gx));
-    let n = T::from_usize(dims.count(groups)).expect("count fits the float type");
+    let bias_grad = to_float(sum_over_batch(&sum_g, dims.channels));
+    let weight_grad = to_float(sum_over_batch(&sum_gx, dims.channels));
+    let n = dims.count(groups) as f64;
+    let means = |sums: Vec<f64>| -> Vec<T> {
+        dims.combine(groups, sums)
+            .into_iter()
+            .map(|v| T::from_f64_lossy(v / n))
+            .collect()
+    };
+    let (mean_g, mean_gx) = (means(sum_g), means(sum_gx));
     let mut gx = Tensor::zeros(x.shape());
     for_each_row(gx.data_mut(), s, |p, row| {
         let (gi, c) = (dims.group(groups, p), p % dims.channels);
@@ -242,7 +250,7 @@ pub fn normalize_backward<T: Float>(
         let k = weight.map_or(T::one(), |w| w[c]) * rs;
         let (xs, gs) = (&xd[p * s..(p + 1) * s], &gd[p * s..(p + 1) * s]);
         if batch_stats {
-            let (mg, mgx) = (group_g[gi] / n, group_gx[gi] / n);
+            let (mg, mgx) = (mean_g[gi], mean_gx[gi]);
             for ((o, &xv), &gv) in row.iter_mut().zip(xs).zip(gs) {
                 *o = k * (gv - mg - (xv - m) * rs * mgx);
             }
