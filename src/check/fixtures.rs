@@ -71,20 +71,20 @@ pub fn compare_fixture<T: Float>(
         let zeros = Tensor::zeros(leaf.shape());
         grad_error = grad_error.max(relative_error(grads.get(leaf).unwrap_or(&zeros), &expected));
     }
-    let torch_version = file
-        .metadata()?
-        .get("torch_version")
-        .cloned()
-        .unwrap_or_default();
-    if torch_version.is_empty() {
-        return Err(TensorError(format!(
-            "fixture {}: metadata lacks torch_version",
-            case.name
-        )));
-    }
+    let torch_version = torch_version(&file, case.name)?;
     Ok(FixtureResult {
         forward_error,
         grad_error,
         torch_version,
     })
+}
+
+/// The `torch_version` a fixture records; an error naming the fixture if it has none.
+pub fn torch_version(file: &SafetensorsFile, fixture: &str) -> Result<String, TensorError> {
+    match file.metadata()?.get("torch_version") {
+        Some(v) if !v.is_empty() => Ok(v.clone()),
+        _ => Err(TensorError(format!(
+            "fixture {fixture}: metadata lacks torch_version"
+        ))),
+    }
 }

@@ -58,34 +58,42 @@ pub fn gradcheck(case: &OpCase<f64>, seed: u64) -> GradcheckResult {
     for (i, leaf) in leaves.iter().enumerate() {
         let zeros = Tensor::zeros(leaf.shape());
         let analytic = grads.get(leaf).unwrap_or(&zeros);
-        let numeric = numeric_gradient(case, &inputs, i, &upstream);
-        let diff = analytic
-            .data()
-            .iter()
-            .zip(numeric.data())
-            .fold(0.0_f64, |m, (a, n)| m.max((a - n).abs()));
-        result.max_error = result.max_error.max(diff / numeric.max_abs().max(1.0));
+        let numeric = central_differences(&inputs[i], |v| {
+            let mut perturbed = inputs.clone();
+            perturbed[i] = v.clone();
+            probe(case, &perturbed, &upstream)
+        });
+        result.max_error = result.max_error.max(scaled_error(analytic, &numeric));
         result.elements += numeric.len();
     }
     result
 }
 
-/// `∂f/∂inputs[which]` by central differences.
-fn numeric_gradient(
-    case: &OpCase<f64>,
-    inputs: &[Tensor<f64>],
-    which: usize,
-    upstream: &Tensor<f64>,
+/// `max|analytic − numeric| / max(1, max|numeric|)`, the error model above.
+pub(crate) fn scaled_error(analytic: &Tensor<f64>, numeric: &Tensor<f64>) -> f64 {
+    let diff = analytic
+        .data()
+        .iter()
+        .zip(numeric.data())
+        .fold(0.0_f64, |m, (a, n)| m.max((a - n).abs()));
+    diff / numeric.max_abs().max(1.0)
+}
+
+/// Central differences of `probe_at(v)` (a scalar computed with one tensor replaced by `v`) with
+/// respect to every element of that tensor at `value`.
+pub(crate) fn central_differences(
+    value: &Tensor<f64>,
+    mut probe_at: impl FnMut(&Tensor<f64>) -> f64,
 ) -> Tensor<f64> {
-    let mut perturbed = inputs.to_vec();
-    let mut grad = Tensor::zeros(inputs[which].shape());
-    for j in 0..grad.len() {
-        let original = inputs[which].data()[j];
-        perturbed[which].data_mut()[j] = original + STEP;
-        let plus = probe(case, &perturbed, upstream);
-        perturbed[which].data_mut()[j] = original - STEP;
-        let minus = probe(case, &perturbed, upstream);
-        perturbed[which].data_mut()[j] = original;
+    let mut grad = Tensor::zeros(value.shape());
+    let mut perturbed = value.clone();
+    for j in 0..value.len() {
+        let original = value.data()[j];
+        perturbed.data_mut()[j] = original + STEP;
+        let plus = probe_at(&perturbed);
+        perturbed.data_mut()[j] = original - STEP;
+        let minus = probe_at(&perturbed);
+        perturbed.data_mut()[j] = original;
         grad.data_mut()[j] = (plus - minus) / (2.0 * STEP);
     }
     grad

@@ -2,8 +2,8 @@
 //! its parameters, and the comparison with its PyTorch fixture (same weights, inputs and upstream
 //! gradient; output, input gradients and every parameter's gradient compared).
 
-use super::fixtures::{relative_error, FixtureResult};
-use super::gradcheck::{GradcheckResult, STEP};
+use super::fixtures::{relative_error, torch_version, FixtureResult};
+use super::gradcheck::{central_differences as numeric, scaled_error, GradcheckResult};
 use super::layer_cases::{randomize, Built, LayerCase};
 use crate::autograd::{zero_grad, Param, Tape, Var};
 use crate::layers::checkpoint::load_state_dict;
@@ -21,33 +21,6 @@ fn probe(built: &Built<f64>, inputs: &[Tensor<f64>], upstream: &Tensor<f64>) -> 
     let out = (built.forward)(&tape, &vars);
     let y = out.value().data();
     y.iter().zip(upstream.data()).map(|(y, g)| y * g).sum()
-}
-
-/// `max|analytic − numeric| / max(1, max|numeric|)`, the error model of `check::gradcheck`.
-fn scaled_error(analytic: &Tensor<f64>, numeric: &Tensor<f64>) -> f64 {
-    let diff = analytic
-        .data()
-        .iter()
-        .zip(numeric.data())
-        .fold(0.0_f64, |m, (a, n)| m.max((a - n).abs()));
-    diff / numeric.max_abs().max(1.0)
-}
-
-/// Central differences of `probe_at(v)`, the probe with one tensor replaced by `v`, with respect
-/// to every element of that tensor at `value`.
-fn numeric(value: &Tensor<f64>, mut probe_at: impl FnMut(&Tensor<f64>) -> f64) -> Tensor<f64> {
-    let mut grad = Tensor::zeros(value.shape());
-    let mut perturbed = value.clone();
-    for j in 0..value.len() {
-        let original = value.data()[j];
-        perturbed.data_mut()[j] = original + STEP;
-        let plus = probe_at(&perturbed);
-        perturbed.data_mut()[j] = original - STEP;
-        let minus = probe_at(&perturbed);
-        perturbed.data_mut()[j] = original;
-        grad.data_mut()[j] = (plus - minus) / (2.0 * STEP);
-    }
-    grad
 }
 
 /// Compares the tape's gradients of every input and every parameter of the case's module with
@@ -146,11 +119,7 @@ pub fn compare_layer_fixture<T: Float>(
         grad_error = grad_error.max(relative_error(&ours, &expected));
     }
     zero_grad(&params);
-    let torch_version = file
-        .metadata()?
-        .get("torch_version")
-        .cloned()
-        .ok_or_else(|| TensorError(format!("{}: metadata lacks torch_version", path.display())))?;
+    let torch_version = torch_version(&file, case.name)?;
     Ok(FixtureResult {
         forward_error,
         grad_error,

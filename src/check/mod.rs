@@ -6,6 +6,7 @@ pub mod fixtures;
 pub mod gradcheck;
 pub mod layer_cases;
 pub mod layer_check;
+pub mod mirror_weights;
 pub mod report;
 
 /// The fixture directory of this source tree (`tests/fixtures`).
