@@ -85,3 +85,43 @@ fn tiny_model_runs_forward_and_backward() {
         "{with_grad} with gradient; none for {missing:?}"
     );
 }
+
+/// Every state_dict key (parameters, buffers, both names of the aliased BatchNorms) and its
+/// shape equals the independent PyTorch mirror's for the full-size `igev` and `dmio` presets
+/// (`tests/fixtures/mirror/state_dict_shapes.json`, written by
+/// `tests/reference/mirror/make_mirror_fixtures.py`, which asserts the spec's counts itself).
+#[test]
+fn every_name_and_shape_equals_the_mirror() {
+    let path = dmio::check::default_fixture_dir()
+        .join("mirror")
+        .join("state_dict_shapes.json");
+    let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let tables: serde_json::Value = serde_json::from_str(&text).unwrap();
+    for (preset, config) in [("igev", Config::igev()), ("dmio", Config::dmio())] {
+        let ours: Vec<(String, Vec<usize>)> = Dmio::<f32>::new(config, 0)
+            .state_dict()
+            .into_iter()
+            .map(|(k, v)| (k, v.shape().to_vec()))
+            .collect();
+        let theirs: Vec<(String, Vec<usize>)> = tables[preset]
+            .as_object()
+            .unwrap()
+            .iter()
+            .map(|(k, v)| {
+                let shape = v
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|d| d.as_u64().unwrap() as usize);
+                (k.clone(), shape.collect())
+            })
+            .collect();
+        let missing: Vec<_> = theirs.iter().filter(|t| !ours.contains(t)).collect();
+        let extra: Vec<_> = ours.iter().filter(|o| !theirs.contains(o)).collect();
+        assert!(
+            missing.is_empty() && extra.is_empty(),
+            "{preset}: missing {missing:?}, extra {extra:?}"
+        );
+        assert!(ours.len() > 500, "{preset}: {} keys", ours.len());
+    }
+}

@@ -330,6 +330,19 @@ def build() -> dict[str, tuple[bytes, int]]:
     return out
 
 
+def state_dict_shapes() -> bytes:
+    """``state_dict_shapes.json``: every state_dict key (parameters, buffers, both alias names;
+    ``num_batches_tracked`` left out) and its shape for the full-size ``igev`` and ``dmio``
+    presets, sorted, so the Rust network's names and shapes can be checked against the spec's
+    tables (§20) as this mirror builds them."""
+    torch.manual_seed(0)
+    tables = {}
+    for name in ("igev", "dmio"):
+        sd = DMIO(Config.preset_named(name)).state_dict()
+        tables[name] = {k: list(v.shape) for k, v in sorted(sd.items()) if not k.endswith("num_batches_tracked")}
+    return (json.dumps(tables, sort_keys=True, separators=(",", ":")) + "\n").encode()
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--check", action="store_true", help="write nothing; exit 1 if a fixture is missing or differs")
@@ -345,8 +358,10 @@ def main(argv=None) -> int:
     check_warm_start()
     OUT_DIR.mkdir(parents=True, exist_ok=True)
     stale = []
-    for name, (blob, params) in build().items():
-        path = OUT_DIR / f"{name}.safetensors"
+    files = {f"{name}.safetensors": (blob, params) for name, (blob, params) in build().items()}
+    files["state_dict_shapes.json"] = (state_dict_shapes(), 0)
+    for name, (blob, params) in files.items():
+        path = OUT_DIR / name
         same = path.exists() and path.read_bytes() == blob
         if not same:
             stale.append(name)
