@@ -215,12 +215,66 @@ fn tiny_training_forward_matches_the_mirror() {
 /// from torch's by more than 1e-4 (up to 4e-2), mostly in the feature network, stems,
 /// descriptors, cost aggregation and spx paths. Both f32 implementations are ill-conditioned there, not just ours:
 /// against our own f64 gradients, torch's f32 ones differ by up to 4e-2 as well (at
-/// `update_block.encoder.convc1.weight`, where ours agree to 1e-6), so the comparison needs a
-/// float64 reference. Run with `cargo test --release --test mirror -- --ignored`.
+/// `update_block.encoder.convc1.weight`, where ours agree to 1e-6); the float64 comparison
+/// above is the check of the backward. Run with `cargo test --release --test mirror -- --ignored`.
 #[test]
 #[ignore = "f32 gradients of this random instance are ill-conditioned on both sides; see doc"]
 fn tiny_parameter_gradients_match_the_mirror() {
     training_step(&Fixture::open("tiny.safetensors"), Grads::All).finish("tiny gradients");
+}
+
+/// The gradient of every parameter in float64 (the same f32-valued weights, inputs and times,
+/// both sides computing in f64): parameters with at most one axis element by element, the others
+/// through a fixed random projection `Σ_j g_j·(2u_j − 1)` (`u` the weight formula's uniforms for
+/// `"proj." + name`) relative to `Σ_j |g_j|`. Tolerance 1e-9: f64 rounding through the network
+/// is ~1e-13; any wrong backward rule shows up far above it.
+#[test]
+fn tiny_float64_gradients_match_the_mirror() {
+    let f = Fixture::open("tiny.safetensors");
+    let net: Dmio<f64> = Dmio::new(f.config.clone(), 0);
+    fill_mirror_weights(&net);
+    net.set_training(true);
+    net.freeze_batch_norms_2d();
+    let t = |k: &str| f.tensor(k).cast::<f64>();
+    let (left, right, gt, valid) = (
+        t("input.left"),
+        t("input.right"),
+        t("input.gt"),
+        t("input.valid"),
+    );
+    let times = t("times");
+    let b = times.shape()[1];
+    let times: Vec<Vec<f64>> = times.data().chunks(b).map(|c| c.to_vec()).collect();
+    let tape = Tape::new();
+    let out = net.train_forward(&tape, &left, &right, &gt, &valid, times.len(), &times);
+    let loss = total_loss(&out.d0_full, &out.disp_full, &gt, &valid, f.config.max_disp);
+    let file64 = |k: &str| -> Tensor<f64> { f.file.tensor(k).unwrap_or_else(|e| panic!("{e}")) };
+    let total_err = (loss.total.value().item() - file64("loss64.total").item()).abs();
+    assert!(total_err < 1e-10, "float64 loss differs by {total_err:e}");
+    loss.total.backward();
+    let mut worst = (0.0_f64, String::new());
+    for p in net.parameters() {
+        let g = p.grad().unwrap_or_else(|| Tensor::zeros(p.value().shape()));
+        let err = if g.ndim() <= 1 {
+            relative_error(&g, &file64(&format!("grad64.{}", p.name())))
+        } else {
+            let r = |j: usize| 2.0 * unit(&format!("proj.{}", p.name()), j) - 1.0;
+            let ours: f64 = g.data().iter().enumerate().map(|(j, v)| v * r(j)).sum();
+            let theirs = file64(&format!("gradproj64.{}", p.name())).item();
+            let scale = file64(&format!("gradabs64.{}", p.name())).item();
+            (ours - theirs).abs() / scale.max(1e-30)
+        };
+        if err > worst.0 {
+            worst = (err, p.name().to_string());
+        }
+    }
+    eprintln!("float64 gradients: worst {:.2e} at {}", worst.0, worst.1);
+    assert!(
+        worst.0 < 1e-9,
+        "float64 gradient of {} differs by {:.2e}",
+        worst.1,
+        worst.0
+    );
 }
 
 #[test]

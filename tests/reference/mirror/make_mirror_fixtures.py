@@ -291,6 +291,34 @@ def run(cfg: Config, model: DMIO, inputs, times, grads: str):
     return t
 
 
+def float64_gradients(cfg: Config, state: dict, inputs, times) -> dict[str, torch.Tensor]:
+    """The training step again in float64 from the same (f32-valued) weights, inputs and times:
+    ``loss64.total``; ``grad64.<name>`` for every parameter with at most one axis; for the others
+    ``gradproj64.<name>`` = Σ_j g_j·(2·u_j − 1) with ``u_j`` the weight formula's uniform for the
+    name ``"proj." + name`` (a fixed random projection the Rust side recomputes) and
+    ``gradabs64.<name>`` = Σ_j |g_j| (its scale). Float64 gradients are well conditioned where the
+    f32 ones of this random instance are not (README, "Gradients")."""
+    model = DMIO(cfg)
+    model.load_state_dict(state)
+    model.double()
+    left, right, gt, valid = (x.double() for x in inputs[:4])
+    model.set_training_mode()
+    d0_full, preds = model.train_forward(left, right, gt, valid, times=times, iters=TRAIN_ITERS)
+    losses = total_loss(d0_full, preds, gt, valid, cfg.max_disp)
+    losses["total"].backward()
+    t = {"loss64.total": losses["total"].detach()}
+    for name, p in model.named_parameters():
+        g = p.grad.detach().clone() if p.grad is not None else torch.zeros_like(p)
+        if p.dim() <= 1:
+            t[f"grad64.{name}"] = g
+        else:
+            r = torch.from_numpy(2.0 * weights.uniforms("proj." + name, g.numel()) - 1.0)
+            t[f"gradproj64.{name}"] = (g.reshape(-1) * r).sum()
+            t[f"gradabs64.{name}"] = g.abs().sum()
+    print(f"  float64: total {losses['total'].item():.12f}")
+    return t
+
+
 def build() -> dict[str, tuple[bytes, int]]:
     gen = torch.Generator().manual_seed(SEED)
     left, right, gt, valid = make_inputs(gen)
@@ -312,6 +340,7 @@ def build() -> dict[str, tuple[bytes, int]]:
     tensors = dict(stored_inputs)
     tensors["times"] = times
     tensors.update(run(cfg, model, inputs, times, "all"))
+    tensors.update(float64_gradients(cfg, tiny_state, inputs, times))
     out = {"tiny": (serialize(tensors, metadata(cfg, DESCRIPTION_TINY, {"fixture": "tiny"})), count(model))}
 
     print("igev_tiny:")
