@@ -125,3 +125,41 @@ fn every_name_and_shape_equals_the_mirror() {
         assert!(ours.len() > 500, "{preset}: {} keys", ours.len());
     }
 }
+
+/// A checkpoint carries its config: it loads without one being given, bit for bit; a bare
+/// state_dict needs one; a bad config in the file is an error naming the field.
+#[test]
+fn checkpoints_carry_their_config() {
+    use dmio::layers::checkpoint::save_checkpoint;
+    let dir = std::env::temp_dir().join(format!("dmio-model-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut config = Config::tiny();
+    config.infer_iters = 5;
+    let net = Dmio::<f32>::new(config.clone(), 3);
+    let path = dir.join("tiny.safetensors");
+    net.save(&path).unwrap();
+    let back = Dmio::<f32>::load(&path, None).unwrap();
+    assert_eq!(back.config, config);
+    for (k, v) in net.state_dict() {
+        assert_eq!(v.data(), back.state_dict()[&k].data(), "{k}");
+    }
+    let bare = dir.join("bare.safetensors");
+    save_checkpoint(&bare, &net, &Default::default()).unwrap();
+    let load_err = |p: &std::path::Path, c: Option<Config>| match Dmio::<f32>::load(p, c) {
+        Ok(_) => panic!("{} loaded", p.display()),
+        Err(e) => e.to_string(),
+    };
+    let err = load_err(&bare, None);
+    assert!(err.contains("no config"), "{err}");
+    assert!(Dmio::<f32>::load(&bare, Some(config.clone())).is_ok());
+    let wrong = load_err(&bare, Some(Config::igev()));
+    assert!(wrong.contains("has shape"), "{wrong}");
+    let mut json = config.to_json();
+    json["widths"]["heads"] = 5.into();
+    let meta = [("config".to_string(), json.to_string())].into();
+    let bad = dir.join("bad.safetensors");
+    save_checkpoint(&bad, &net, &meta).unwrap();
+    let err = load_err(&bad, None);
+    assert!(err.contains("widths.heads"), "{err}");
+    std::fs::remove_dir_all(dir).unwrap();
+}
