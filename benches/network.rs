@@ -71,7 +71,10 @@ fn infer() {
     let tape = Tape::inference();
     let (l, r) = (tape.leaf(normalise(&left)), tape.leaf(normalise(&right)));
     let (mut fl, mut fr) = st.time("feature network (2 views)", || {
-        (net.feature.forward(&tape, &l), net.feature.forward(&tape, &r))
+        (
+            net.feature.forward(&tape, &l),
+            net.feature.forward(&tape, &r),
+        )
     });
     let (s2, s4l, s4r) = st.time("stems (2 views)", || {
         let s2 = net.stem_2.forward(&tape, &l);
@@ -101,9 +104,17 @@ fn infer() {
     for k in 0..iters {
         let lookup = st.time("lookup (all iterations)", || geo.lookup(&state));
         let out = st.time("update block (all iterations)", || {
-            let t_e = net.update_block.time_embedding(&tape, &[k as f64 / iters as f64]);
-            net.update_block
-                .forward(&tape, &mut hidden, &ctx.gates, &lookup, &state, t_e.as_ref())
+            let t_e = net
+                .update_block
+                .time_embedding(&tape, &[k as f64 / iters as f64]);
+            net.update_block.forward(
+                &tape,
+                &mut hidden,
+                &ctx.gates,
+                &lookup,
+                &state,
+                t_e.as_ref(),
+            )
         });
         state = out.delta.value().zip_same(&d0, "bench", |a, b| a + b);
         last = Some(out.mask_feature);

@@ -211,14 +211,17 @@ fn tiny_training_forward_matches_the_mirror() {
     training_step(&Fixture::open("tiny.safetensors"), Grads::None).finish("tiny training");
 }
 
-/// Every parameter gradient of `loss.total`. Open (issue 5): 258 of 751 gradient tensors differ
-/// from torch's by more than 1e-4 (up to 4e-2), mostly in the feature network, stems,
-/// descriptors, cost aggregation and spx paths. Both f32 implementations are ill-conditioned there, not just ours:
-/// against our own f64 gradients, torch's f32 ones differ by up to 4e-2 as well (at
-/// `update_block.encoder.convc1.weight`, where ours agree to 1e-6); the float64 comparison
-/// above is the check of the backward. Run with `cargo test --release --test mirror -- --ignored`.
+/// Every parameter gradient of `loss.total` in f32, element by element. Open (issue 5): 258 of
+/// 751 gradient tensors differ from torch's by more than 1e-4. Against the float64 reference
+/// (elementwise for 1-axis tensors, by the projection otherwise) torch's f32 gradients are within
+/// 9.2e-5, ours deviate by up to 1.1e-2, concentrated in the MobileNet blocks at 1/16 and 1/32
+/// (`feature.block3`, `feature.block4`). Ours in f64 match torch's f64 to 2e-12 (the test above),
+/// so the backward rules are right and the gap is the precision of some f32 kernel on this path;
+/// the trunk alone, fed a random upstream gradient, is accurate to 8e-7 in f32, so the loss of
+/// digits happens downstream of it (decoder, excitation or cost volume backward), not yet found.
+/// Run with `cargo test --release --test mirror -- --ignored`.
 #[test]
-#[ignore = "f32 gradients of this random instance are ill-conditioned on both sides; see doc"]
+#[ignore = "open: our f32 gradients lose digits that torch keeps; see the doc comment"]
 fn tiny_parameter_gradients_match_the_mirror() {
     training_step(&Fixture::open("tiny.safetensors"), Grads::All).finish("tiny gradients");
 }

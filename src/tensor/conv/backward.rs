@@ -119,7 +119,9 @@ pub fn conv_backward_weight<T: Float>(x: &Tensor<T>, gy: &Tensor<T>, geom: &Conv
     // Group-major, so that each group's partials arrive together and in order.
     let blocks = (0..geom.groups).flat_map(|gi| (0..geom.batch).map(move |b| b * geom.groups + gi));
     let work = items(geom, blocks);
-    let gw_data = gw.data_mut();
+    // The tiles' partial products are summed in f64 (rounded once at the end): a weight gradient
+    // is a sum over every output position, often with much cancellation.
+    let mut total = vec![0.0_f64; gw.len()];
     for_each_item(
         &work,
         rows * tile_len(geom),
@@ -133,9 +135,16 @@ pub fn conv_backward_weight<T: Float>(x: &Tensor<T>, gy: &Tensor<T>, geom: &Conv
         },
         |item, partial| {
             let gi = item.blk % geom.groups;
-            let gw_g = &mut gw_data[gi * cog * rows..][..cog * rows];
-            gw_g.iter_mut().zip(partial).for_each(|(d, &p)| *d += p);
+            let sum_g = &mut total[gi * cog * rows..][..cog * rows];
+            sum_g
+                .iter_mut()
+                .zip(partial)
+                .for_each(|(d, &p)| *d += p.to_f64_exact());
         },
     );
+    gw.data_mut()
+        .iter_mut()
+        .zip(&total)
+        .for_each(|(w, &t)| *w = T::from_f64_lossy(t));
     gw
 }
