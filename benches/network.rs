@@ -69,7 +69,10 @@ fn infer() {
     let mut st = Stages::default();
     let start = Instant::now();
     let tape = Tape::inference();
-    let (l, r) = (tape.leaf(normalise(&left)), tape.leaf(normalise(&right)));
+    let (l, r) = (
+        Var::constant(normalise(&left)),
+        Var::constant(normalise(&right)),
+    );
     let (mut fl, mut fr) = st.time("feature network (2 views)", || {
         (
             net.feature.forward(&tape, &l),

@@ -136,7 +136,11 @@ impl<T: Float> Dmio<T> {
         right: &Tensor<T>,
         with_spx: bool,
     ) -> Encoded<T> {
-        let (l, r) = (tape.leaf(normalise(left)), tape.leaf(normalise(right)));
+        // The images are data: no gradient is wanted for them.
+        let (l, r) = (
+            Var::constant(normalise(left)),
+            Var::constant(normalise(right)),
+        );
         let (features, mut fl) = {
             let f = self.feature.forward(tape, &l);
             (f.clone(), f)
