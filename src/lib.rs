@@ -9,9 +9,15 @@
 //! - [`layers`]: modules with named parameters, built only from autograd ops.
 //! - [`dmio`]: the network of the paper.
 //! - [`check`]: the verification harness (finite-difference gradient checks, PyTorch fixtures).
+//! - [`io`], [`eval`], [`data`], [`cli`]: images and disparity files, metrics, training data, and
+//!   the `dmio` command line.
 
 pub mod autograd;
 pub mod check;
+pub mod cli;
+pub mod data;
 pub mod dmio;
+pub mod eval;
+pub mod io;
 pub mod layers;
 pub mod tensor;

@@ -1,0 +1,1 @@
+//! The subcommands of the `dmio` command line.

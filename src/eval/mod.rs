@@ -1,0 +1,1 @@
+//! Disparity metrics and the evaluation protocol of spec §19.

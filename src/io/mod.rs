@@ -1,0 +1,1 @@
+//! Reading and writing images, disparity maps (PFM, 16-bit PNG) and dataset layouts.
