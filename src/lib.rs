@@ -9,6 +9,7 @@
 //! - [`layers`]: modules with named parameters, built only from autograd ops.
 //! - [`dmio`]: the network of the paper.
 //! - [`check`]: the verification harness (finite-difference gradient checks, PyTorch fixtures).
+//! - [`train`]: the training loop (AdamW, one-cycle, resumable checkpoints, learning curve).
 //! - [`io`], [`eval`], [`data`], [`cli`]: images and disparity files, metrics, training data, and
 //!   the `dmio` command line.
 
@@ -21,3 +22,4 @@ pub mod eval;
 pub mod io;
 pub mod layers;
 pub mod tensor;
+pub mod train;

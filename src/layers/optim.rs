@@ -29,6 +29,16 @@ impl Default for AdamWConfig {
     }
 }
 
+/// One parameter's AdamW state (see [`AdamW::state`]).
+#[derive(Clone, Debug)]
+pub struct ParamState<T: Float> {
+    pub name: String,
+    /// Steps this parameter has taken (PyTorch's per-parameter `step`).
+    pub steps: u64,
+    /// `(m, v)`: the first and second moment estimates.
+    pub moments: Option<(Tensor<T>, Tensor<T>)>,
+}
+
 /// AdamW over a fixed list of parameters. Moments are kept per parameter, in list order.
 pub struct AdamW<T: Float> {
     config: AdamWConfig,
@@ -52,6 +62,54 @@ impl<T: Float> AdamW<T> {
     /// The parameters being optimised.
     pub fn params(&self) -> &[Param<T>] {
         &self.params
+    }
+
+    /// The optimiser state, per parameter in list order: its name, its step count and its first
+    /// and second moments (`None` until it has had a gradient). With [`AdamW::restore`] this
+    /// makes a run resumable bit for bit.
+    pub fn state(&self) -> Vec<ParamState<T>> {
+        self.params
+            .iter()
+            .zip(&self.moments)
+            .zip(&self.steps)
+            .map(|((p, m), &steps)| ParamState {
+                name: p.name().to_string(),
+                steps,
+                moments: m.clone(),
+            })
+            .collect()
+    }
+
+    /// Restores a state saved by [`AdamW::state`]: the same parameters in the same order, with
+    /// moments of their shapes. On any mismatch nothing is changed and the error names the
+    /// parameter.
+    pub fn restore(&mut self, state: Vec<ParamState<T>>) -> Result<(), String> {
+        if state.len() != self.params.len() {
+            return Err(format!(
+                "optimiser state has {} parameters, the model {}",
+                state.len(),
+                self.params.len()
+            ));
+        }
+        for (p, s) in self.params.iter().zip(&state) {
+            let shape = p.value().shape().to_vec();
+            let fits = s.moments.as_ref().is_none_or(|(m, v)| {
+                m.shape() == shape.as_slice() && v.shape() == shape.as_slice()
+            });
+            if s.name != p.name() || !fits || (s.moments.is_none() != (s.steps == 0)) {
+                return Err(format!(
+                    "optimiser state for {} does not fit parameter {} {:?}",
+                    s.name,
+                    p.name(),
+                    shape
+                ));
+            }
+        }
+        for (i, s) in state.into_iter().enumerate() {
+            self.steps[i] = s.steps;
+            self.moments[i] = s.moments;
+        }
+        Ok(())
     }
 
     /// One update with learning rate `lr`. Parameters without a gradient are skipped (their step

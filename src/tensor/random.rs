@@ -33,3 +33,16 @@ pub fn normal<T: Float>(shape: &[usize], rng: &mut SeededRng) -> Tensor<T> {
         .collect();
     Tensor::new(shape, data)
 }
+
+/// A seed for one named stream and index of a run seeded by `seed` (SplitMix64 over the parts):
+/// `derive_seed(s, &[STREAM, i])` gives independent generators per stream and index, so that any
+/// worker can draw the numbers of item `i` without shared state.
+pub fn derive_seed(seed: u64, parts: &[u64]) -> u64 {
+    let mix = |mut z: u64| {
+        z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    };
+    parts.iter().fold(mix(seed), |h, &p| mix(h ^ mix(p)))
+}

@@ -75,7 +75,10 @@ pub fn max_axes<T: Float>(x: &Tensor<T>, axes: &[usize]) -> (Tensor<T>, Vec<usiz
         .par_chunks(run)
         .zip(positions.data().par_chunks(run))
         .map(|(vals, pos)| {
-            let best = (1..run).fold(0, |b, j| if vals[j] > vals[b] { j } else { b });
+            // A NaN wins (torch's max propagates it); otherwise the first maximum.
+            let better =
+                |j: usize, b: usize| vals[j] > vals[b] || (vals[j].is_nan() && !vals[b].is_nan());
+            let best = (1..run).fold(0, |b, j| if better(j, b) { j } else { b });
             (vals[best], pos[best] as usize)
         })
         .unzip();

@@ -8,7 +8,7 @@ impl<T: Float> Var<T> {
     /// `max(x, 0)`; the gradient passes where `y > 0`.
     pub fn relu(&self) -> Var<T> {
         self.pointwise_from_output(
-            |x| x.max(T::zero()),
+            |x| if x.is_nan() { x } else { x.max(T::zero()) },
             |y| if y > T::zero() { T::one() } else { T::zero() },
         )
     }

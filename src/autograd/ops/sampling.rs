@@ -89,12 +89,18 @@ impl<T: Float> Var<T> {
         })
     }
 
-    /// ReLU6 (spec §1.2, MobileNetV2): `min(max(x, 0), 6)`; the gradient passes where
+    /// ReLU6 (spec §1.2, MobileNetV2): `min(max(x, 0), 6)` (NaN stays NaN, as in torch); the gradient passes where
     /// `0 < x < 6`, as torch's `hardtanh` backward (0 at both boundaries).
     pub fn relu6(&self) -> Var<T> {
         let six: T = lit(6.0);
         self.pointwise_from_input(
-            move |x| x.max(T::zero()).min(six),
+            move |x| {
+                if x.is_nan() {
+                    x
+                } else {
+                    x.max(T::zero()).min(six)
+                }
+            },
             move |x| {
                 if x > T::zero() && x < six {
                     T::one()

@@ -56,7 +56,7 @@ impl<T: Float> Var<T> {
         self.pointwise_from_input(T::abs, sign)
     }
 
-    /// `min(max(x, lo), hi)`; the gradient passes where `lo ≤ x ≤ hi` (as PyTorch).
+    /// `min(max(x, lo), hi)` (NaN stays NaN, as in torch); the gradient passes where `lo ≤ x ≤ hi` (as PyTorch).
     pub fn clamp(&self, lo: T, hi: T) -> Var<T> {
         assert!(lo <= hi, "clamp: lower bound {lo} exceeds upper bound {hi}");
         let inside = move |x: T| {
@@ -66,7 +66,8 @@ impl<T: Float> Var<T> {
                 T::zero()
             }
         };
-        self.pointwise_from_input(move |x| x.max(lo).min(hi), inside)
+        let clamp = move |x: T| if x.is_nan() { x } else { x.max(lo).min(hi) };
+        self.pointwise_from_input(clamp, inside)
     }
 }
 

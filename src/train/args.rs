@@ -1,0 +1,145 @@
+//! What defines a training run: every setting that reaches the numbers, kept with each checkpoint
+//! so that a resumed run continues the same run.
+
+use serde_json::{json, Value};
+use std::path::PathBuf;
+
+/// Where the training pairs come from.
+#[derive(Clone, Debug, PartialEq)]
+pub enum DataSpec {
+    /// The endless stream of procedural scenes (`crate::data`), a pure function of the seed.
+    Procedural,
+    /// A dataset in its official layout under `root` (spec §18.2): `sceneflow`, `kitti` (2012 and
+    /// 2015 training pairs) or `middlebury`.
+    Dataset { name: String, root: PathBuf },
+}
+
+/// The settings of a training run.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrainArgs {
+    /// Network preset (`igev`, `dmio`, `tiny`).
+    pub preset: String,
+    pub data: DataSpec,
+    /// Total optimiser steps of the run (fixes the one-cycle schedule, spec §18.1).
+    pub steps: u64,
+    pub batch: usize,
+    /// Training crop `(height, width)`; both multiples of 32.
+    pub crop: (usize, usize),
+    /// Update iterations per training forward.
+    pub iters: usize,
+    /// Maximum learning rate of the one-cycle schedule.
+    pub lr: f64,
+    /// Seeds the weights, the data stream and the bridge times.
+    pub seed: u64,
+    /// Global gradient-norm clip (IGEV: 1.0).
+    pub clip: f64,
+}
+
+impl TrainArgs {
+    /// IGEV's recipe (spec §18.1) for `preset` on procedural scenes, at a crop and batch that fit
+    /// two cores.
+    pub fn new(preset: &str) -> Self {
+        Self {
+            preset: preset.to_string(),
+            data: DataSpec::Procedural,
+            steps: 1000,
+            batch: 4,
+            crop: (128, 256),
+            iters: 8,
+            lr: 2e-4,
+            seed: 0,
+            clip: 1.0,
+        }
+    }
+
+    /// A problem with the settings, naming the setting.
+    pub fn validate(&self) -> Result<(), String> {
+        let (h, w) = self.crop;
+        if h == 0 || w == 0 || h % 32 != 0 || w % 32 != 0 {
+            return Err(format!(
+                "--crop {h} {w}: both sides must be positive multiples of 32"
+            ));
+        }
+        if self.steps == 0 || self.batch == 0 {
+            return Err("--steps and --batch must be at least 1".into());
+        }
+        if !(1..=32).contains(&self.iters) {
+            return Err(format!("--iters {}: must be 1 to 32", self.iters));
+        }
+        if !(self.lr.is_finite() && self.lr > 0.0) {
+            return Err(format!("--lr {}: must be a positive number", self.lr));
+        }
+        Ok(())
+    }
+
+    /// The settings as JSON (floats print their shortest exact representation, so they read back
+    /// bit for bit).
+    pub fn to_json(&self) -> Value {
+        let data = match &self.data {
+            DataSpec::Procedural => json!({ "kind": "procedural" }),
+            DataSpec::Dataset { name, root } => {
+                json!({ "kind": name, "root": root.display().to_string() })
+            }
+        };
+        json!({
+            "preset": self.preset,
+            "data": data,
+            "steps": self.steps,
+            "batch": self.batch,
+            "crop": [self.crop.0, self.crop.1],
+            "iters": self.iters,
+            "lr": self.lr,
+            "seed": self.seed,
+            "clip": self.clip,
+        })
+    }
+
+    /// Reads settings written by [`TrainArgs::to_json`]; the error names the missing or bad field.
+    pub fn from_json(value: &Value) -> Result<Self, String> {
+        let field = |name: &str| {
+            value
+                .get(name)
+                .ok_or(format!("training settings: no `{name}`"))
+        };
+        let uint = |name: &str| {
+            field(name)?.as_u64().ok_or(format!(
+                "training settings: `{name}` is not an unsigned integer"
+            ))
+        };
+        let float = |name: &str| {
+            field(name)?
+                .as_f64()
+                .ok_or(format!("training settings: `{name}` is not a number"))
+        };
+        let data = field("data")?;
+        let kind = data["kind"]
+            .as_str()
+            .ok_or("training settings: bad `data`")?;
+        let data = match kind {
+            "procedural" => DataSpec::Procedural,
+            name => DataSpec::Dataset {
+                name: name.to_string(),
+                root: PathBuf::from(data["root"].as_str().ok_or("training settings: no root")?),
+            },
+        };
+        let crop = field("crop")?
+            .as_array()
+            .filter(|c| c.len() == 2)
+            .and_then(|c| Some((c[0].as_u64()? as usize, c[1].as_u64()? as usize)))
+            .ok_or("training settings: `crop` is not two integers")?;
+        let preset = field("preset")?
+            .as_str()
+            .ok_or("training settings: `preset` is not a string")?;
+        Ok(Self {
+            preset: preset.to_string(),
+            data,
+            steps: uint("steps")?,
+            batch: uint("batch")? as usize,
+            crop,
+            iters: uint("iters")? as usize,
+            lr: float("lr")?,
+            seed: uint("seed")?,
+            clip: float("clip")?,
+        })
+    }
+}

@@ -1,0 +1,158 @@
+//! The run loop: steps, validation every `validate_every` steps, and a checkpoint every
+//! `checkpoint_every` steps, at the end, and when interrupted. A checkpoint is the state file
+//! `state.safetensors` (resumable, [`super::state`]), then the weights alone as
+//! `model.safetensors` (what `dmio infer` reads) and the redrawn `curve.png`; each is replaced
+//! atomically, so a run killed at any moment resumes from its last checkpoint.
+
+use super::curve::{Curve, Validation};
+use super::source::Batch;
+use super::state::save_state;
+use super::trainer::{StepStats, Trainer};
+use super::{source::BatchSource, TrainError};
+use crate::layers::Module;
+use std::path::Path;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+/// A fixed set of pairs the run is measured on (never trained on).
+pub struct ValidationSet {
+    pub name: String,
+    /// Pairs of any size (inference pads them, spec §4); `valid` marks the ground truth to score.
+    pub pairs: Vec<Batch>,
+}
+
+/// How often the loop validates and checkpoints, and where it stops.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RunOptions {
+    pub checkpoint_every: u64,
+    /// 0 turns validation off.
+    pub validate_every: u64,
+    /// Update iterations at validation.
+    pub validate_iters: usize,
+    /// Stop (with a checkpoint) once this many steps are done, before the run's end: a stretch of
+    /// a longer run. The numbers are those of the uninterrupted run.
+    pub stop_at: Option<u64>,
+}
+
+/// What the loop tells its caller as it goes.
+pub enum Event<'a> {
+    Step(&'a StepStats, f64),
+    Validation(&'a Validation),
+    Checkpoint(u64),
+}
+
+/// How a run ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Outcome {
+    /// All steps of the run are done.
+    Finished,
+    /// Stopped at `stop_at`.
+    Paused,
+    /// Stopped by the interrupt flag (Ctrl-C), after a checkpoint.
+    Interrupted,
+}
+
+/// Runs `trainer` from its current step, writing into `out` (which must exist).
+pub fn run(
+    trainer: &mut Trainer,
+    source: &dyn BatchSource,
+    validation: &[ValidationSet],
+    out: &Path,
+    options: &RunOptions,
+    interrupt: &AtomicBool,
+    report: &mut dyn FnMut(Event),
+) -> Result<Outcome, TrainError> {
+    let mut curve = Curve::open(out, trainer.steps_done())?;
+    let end = options
+        .stop_at
+        .map_or(trainer.args.steps, |s| s.min(trainer.args.steps));
+    if trainer.steps_done() == 0 && options.validate_every > 0 {
+        validate_all(trainer, validation, options, &mut curve, report)?;
+    }
+    while trainer.steps_done() < end {
+        let batch = source.batch(trainer.steps_done())?;
+        let started = Instant::now();
+        let stats = trainer.step(&batch)?;
+        let seconds = started.elapsed().as_secs_f64();
+        curve.step(&stats, seconds)?;
+        report(Event::Step(&stats, seconds));
+        let done = trainer.steps_done();
+        if options.validate_every > 0 && done.is_multiple_of(options.validate_every) {
+            validate_all(trainer, validation, options, &mut curve, report)?;
+        }
+        let interrupted = interrupt.load(Ordering::SeqCst);
+        if done.is_multiple_of(options.checkpoint_every.max(1)) || done == end || interrupted {
+            checkpoint(trainer, &mut curve, out)?;
+            report(Event::Checkpoint(done));
+        }
+        if interrupted {
+            return Ok(Outcome::Interrupted);
+        }
+    }
+    Ok(match trainer.steps_done() == trainer.args.steps {
+        true => Outcome::Finished,
+        false => Outcome::Paused,
+    })
+}
+
+/// Writes the state, the weights and the plot.
+fn checkpoint(trainer: &Trainer, curve: &mut Curve, out: &Path) -> Result<(), TrainError> {
+    curve.sync()?;
+    let fail = |e: crate::tensor::TensorError| TrainError::Checkpoint(e.0);
+    save_state(&out.join("state.safetensors"), trainer).map_err(fail)?;
+    trainer
+        .net
+        .save(out.join("model.safetensors"))
+        .map_err(fail)?;
+    curve.plot()
+}
+
+fn validate_all(
+    trainer: &Trainer,
+    validation: &[ValidationSet],
+    options: &RunOptions,
+    curve: &mut Curve,
+    report: &mut dyn FnMut(Event),
+) -> Result<(), TrainError> {
+    for set in validation {
+        let (epe, bad2) = evaluate(trainer, set, options.validate_iters);
+        let v = Validation {
+            step: trainer.steps_done(),
+            set: set.name.clone(),
+            epe,
+            bad2,
+        };
+        curve.validation(&v)?;
+        report(Event::Validation(&v));
+    }
+    Ok(())
+}
+
+/// EPE and bad-2 (%) of the network's inference on `set`, pooled over all valid pixels. The
+/// network goes to evaluation mode and back, with its 2-D BatchNorms frozen again (IGEV re-applies
+/// `freeze_bn` after every validation, spec §18.4).
+fn evaluate(trainer: &Trainer, set: &ValidationSet, iters: usize) -> (f64, f64) {
+    let net = &trainer.net;
+    net.set_training(false);
+    let (mut sum, mut bad, mut count) = (0.0f64, 0usize, 0usize);
+    for pair in &set.pairs {
+        let pred = net.infer(&pair.left, &pair.right, iters);
+        let it = pred
+            .data()
+            .iter()
+            .zip(pair.gt.data())
+            .zip(pair.valid.data());
+        for ((&p, &g), &v) in it {
+            if v > 0.5 && g.is_finite() {
+                let e = (p as f64 - g as f64).abs();
+                sum += e;
+                bad += usize::from(e > 2.0);
+                count += 1;
+            }
+        }
+    }
+    net.set_training(true);
+    net.freeze_batch_norms_2d();
+    let n = count.max(1) as f64;
+    (sum / n, 100.0 * bad as f64 / n)
+}

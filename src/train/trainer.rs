@@ -1,0 +1,162 @@
+//! One optimiser step of the network: the training forward, the loss of spec §17, gradient
+//! clipping, AdamW and the one-cycle schedule (spec §18.1).
+
+use super::args::TrainArgs;
+use super::source::Batch;
+use super::TrainError;
+use crate::autograd::{zero_grad, Tape};
+use crate::dmio::bridge::training_times;
+use crate::dmio::config::{Config, UpdateRule};
+use crate::dmio::loss::{total_loss, valid_mask};
+use crate::dmio::model::Dmio;
+use crate::layers::optim::{clip_grad_norm, AdamW, AdamWConfig};
+use crate::layers::schedule::OneCycle;
+use crate::layers::Module;
+use crate::tensor::random::{derive_seed, rng};
+use crate::tensor::Tensor;
+
+/// The stream of the bridge times `t_k` (spec §15.3), one generator per step.
+const TIMES_STREAM: u64 = 0x7431;
+
+/// What one step measured.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StepStats {
+    /// The step's index (0-based: the first step is 0).
+    pub step: u64,
+    /// The total loss of spec §17.5.
+    pub loss: f64,
+    /// End-point error of the last full-resolution prediction over the valid pixels.
+    pub epe: f64,
+    pub lr: f64,
+    /// The global gradient norm before clipping.
+    pub grad_norm: f64,
+}
+
+/// The network, its optimiser and the position in the run.
+pub struct Trainer {
+    pub net: Dmio<f32>,
+    pub args: TrainArgs,
+    pub(super) optimizer: AdamW<f32>,
+    schedule: OneCycle,
+    /// Optimiser steps done so far.
+    pub(super) step: u64,
+}
+
+impl Trainer {
+    /// A fresh run: weights initialised from `args.seed`.
+    pub fn new(args: TrainArgs) -> Result<Self, TrainError> {
+        args.validate().map_err(TrainError::Settings)?;
+        let mut config =
+            Config::preset(&args.preset).map_err(|e| TrainError::Settings(e.to_string()))?;
+        config.train_iters = args.iters;
+        let net = Dmio::new(config, args.seed);
+        Ok(Self::resume(net, args, 0))
+    }
+
+    /// A run at step `step` with the given weights (the optimiser state is restored separately).
+    pub(super) fn resume(net: Dmio<f32>, args: TrainArgs, step: u64) -> Self {
+        net.set_training(true);
+        net.freeze_batch_norms_2d();
+        let optimizer = AdamW::new(net.parameters(), AdamWConfig::default());
+        let schedule = OneCycle {
+            max_lr: args.lr,
+            ..OneCycle::igev(args.steps)
+        };
+        Self {
+            net,
+            args,
+            optimizer,
+            schedule,
+            step,
+        }
+    }
+
+    /// Optimiser steps done so far.
+    pub fn steps_done(&self) -> u64 {
+        self.step
+    }
+
+    /// One optimiser step on `batch`. A loss or gradient that is not finite stops with an error
+    /// naming the step, before any weight changes.
+    pub fn step(&mut self, batch: &Batch) -> Result<StepStats, TrainError> {
+        let (step, iters) = (self.step, self.args.iters);
+        let size = batch.left.shape()[0];
+        let times: Vec<Vec<f64>> = match self.net.config.update {
+            UpdateRule::Bridge => {
+                let mut r = rng(derive_seed(self.args.seed, &[TIMES_STREAM, step]));
+                (0..iters)
+                    .map(|k| training_times(k, iters, size, &mut r))
+                    .collect()
+            }
+            _ => Vec::new(),
+        };
+        let tape = Tape::new();
+        let out = self.net.train_forward(
+            &tape,
+            &batch.left,
+            &batch.right,
+            &batch.gt,
+            &batch.valid,
+            iters,
+            &times,
+        );
+        let max_disp = self.net.config.max_disp;
+        let loss = total_loss(
+            &out.d0_full,
+            &out.disp_full,
+            &batch.gt,
+            &batch.valid,
+            max_disp,
+        );
+        let value = loss.total.value().item() as f64;
+        let last = out.disp_full.last().expect("at least one iteration");
+        let epe = end_point_error(last.value(), &batch.gt, &batch.valid, max_disp);
+        let params = self.optimizer.params().to_vec();
+        if !value.is_finite() {
+            return Err(TrainError::NotFinite { step, what: "loss" });
+        }
+        loss.total.backward();
+        drop(out);
+        let grad_norm = clip_grad_norm(&params, self.args.clip);
+        if !grad_norm.is_finite() {
+            zero_grad(&params);
+            return Err(TrainError::NotFinite {
+                step,
+                what: "gradient",
+            });
+        }
+        let lr = self.schedule.lr(step);
+        self.optimizer.step(lr);
+        zero_grad(&params);
+        self.step += 1;
+        Ok(StepStats {
+            step,
+            loss: value,
+            epe,
+            lr,
+            grad_norm,
+        })
+    }
+}
+
+/// Mean `|pred − gt|` over the pixels that count in the loss (spec §17.1); 0 when none do.
+pub fn end_point_error(
+    pred: &Tensor<f32>,
+    gt: &Tensor<f32>,
+    valid: &Tensor<f32>,
+    max_disp: usize,
+) -> f64 {
+    let mask = valid_mask(gt, valid, max_disp);
+    let (mut sum, mut count) = (0.0f64, 0usize);
+    for ((&p, &g), &m) in pred.data().iter().zip(gt.data()).zip(mask.data()) {
+        if m > 0.5 {
+            sum += (p as f64 - g as f64).abs();
+            count += 1;
+        }
+    }
+    if count == 0 {
+        0.0
+    } else {
+        sum / count as f64
+    }
+}

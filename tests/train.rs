@@ -1,0 +1,205 @@
+//! The training loop (issue 7, item 4): a run resumed from a checkpoint ends with the weights of
+//! the uninterrupted run, bit for bit — also after a kill that left curve rows past the last
+//! checkpoint — and a non-finite loss stops the run with its step before anything is written.
+
+use dmio::layers::Module;
+use dmio::tensor::random::{derive_seed, rng, uniform};
+use dmio::tensor::Tensor;
+use dmio::train::args::TrainArgs;
+use dmio::train::run::{run, Event, Outcome, RunOptions};
+use dmio::train::source::{Batch, BatchSource};
+use dmio::train::state::load_state;
+use dmio::train::trainer::Trainer;
+use dmio::train::TrainError;
+use std::path::Path;
+use std::sync::atomic::AtomicBool;
+
+/// Random-dot pairs with a constant disparity per sample, a pure function of the step. With
+/// `poison_at`, that step's left image is NaN.
+struct RandomDots {
+    crop: (usize, usize),
+    batch: usize,
+    poison_at: Option<u64>,
+}
+
+impl BatchSource for RandomDots {
+    fn batch(&self, step: u64) -> Result<Batch, TrainError> {
+        let (h, w) = self.crop;
+        let b = self.batch;
+        let mut r = rng(derive_seed(5, &[step]));
+        let right = uniform::<f32>(&[b, 3, h, w], 0.0, 255.0, &mut r);
+        let d = 3 + (step % 5) as usize;
+        let mut left = Tensor::from_fn(&[b, 3, h, w], |i| match i % w >= d {
+            true => right.data()[i - d],
+            false => 128.0,
+        });
+        if self.poison_at == Some(step) {
+            left = Tensor::full(left.shape(), f32::NAN);
+        }
+        Ok(Batch {
+            left,
+            right,
+            gt: Tensor::full(&[b, 1, h, w], d as f32),
+            valid: Tensor::ones(&[b, 1, h, w]),
+        })
+    }
+}
+
+fn args() -> TrainArgs {
+    TrainArgs {
+        steps: 6,
+        batch: 1,
+        crop: (32, 64),
+        iters: 2,
+        seed: 11,
+        lr: 1e-3,
+        ..TrainArgs::new("tiny")
+    }
+}
+
+fn source(poison_at: Option<u64>) -> RandomDots {
+    RandomDots {
+        crop: (32, 64),
+        batch: 1,
+        poison_at,
+    }
+}
+
+fn options(stop_at: Option<u64>) -> RunOptions {
+    RunOptions {
+        checkpoint_every: 2,
+        validate_every: 0,
+        validate_iters: 2,
+        stop_at,
+    }
+}
+
+fn go(trainer: &mut Trainer, dir: &Path, stop_at: Option<u64>) -> Result<Outcome, TrainError> {
+    let never = AtomicBool::new(false);
+    run(
+        trainer,
+        &source(None),
+        &[],
+        dir,
+        &options(stop_at),
+        &never,
+        &mut |_: Event| {},
+    )
+}
+
+fn bits(trainer: &Trainer) -> Vec<(String, Vec<u32>)> {
+    trainer
+        .net
+        .state_dict()
+        .into_iter()
+        .map(|(k, v)| (k, v.data().iter().map(|x| x.to_bits()).collect()))
+        .collect()
+}
+
+fn steps_in_curve(dir: &Path) -> Vec<u64> {
+    std::fs::read_to_string(dir.join("train.csv"))
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').next().unwrap().parse().unwrap())
+        .collect()
+}
+
+/// 6 steps straight; 3 + resume + 3; and a run "killed" after step 4's curve row but before its
+/// checkpoint (state at step 2 from the stretch that paused there, curve rows 0–3) that resumes
+/// from the state: all three end with bit-identical weights, and the curves list each step once.
+#[test]
+fn a_resumed_run_ends_with_the_weights_of_the_uninterrupted_run() {
+    let straight_dir = tempfile::tempdir().unwrap();
+    let mut straight = Trainer::new(args()).unwrap();
+    assert_eq!(
+        go(&mut straight, straight_dir.path(), None),
+        Ok(Outcome::Finished)
+    );
+
+    let resumed_dir = tempfile::tempdir().unwrap();
+    let mut first = Trainer::new(args()).unwrap();
+    assert_eq!(
+        go(&mut first, resumed_dir.path(), Some(3)),
+        Ok(Outcome::Paused)
+    );
+    drop(first);
+    let mut second = load_state(&resumed_dir.path().join("state.safetensors")).unwrap();
+    assert_eq!(second.steps_done(), 3);
+    assert_eq!(
+        go(&mut second, resumed_dir.path(), None),
+        Ok(Outcome::Finished)
+    );
+    assert!(bits(&straight) == bits(&second), "3 + 3 differs from 6");
+    assert_eq!(
+        steps_in_curve(resumed_dir.path()),
+        (0..6).collect::<Vec<_>>()
+    );
+
+    // The kill: a state at step 2 next to a curve that already has rows 0..=3.
+    let killed_dir = tempfile::tempdir().unwrap();
+    let mut early = Trainer::new(args()).unwrap();
+    go(&mut early, killed_dir.path(), Some(2)).unwrap();
+    let state_at_2 = std::fs::read(killed_dir.path().join("state.safetensors")).unwrap();
+    go(&mut early, killed_dir.path(), Some(4)).unwrap();
+    std::fs::write(killed_dir.path().join("state.safetensors"), state_at_2).unwrap();
+    assert_eq!(steps_in_curve(killed_dir.path()), vec![0, 1, 2, 3]);
+    let mut after_kill = load_state(&killed_dir.path().join("state.safetensors")).unwrap();
+    assert_eq!(after_kill.steps_done(), 2);
+    go(&mut after_kill, killed_dir.path(), None).unwrap();
+    assert!(
+        bits(&straight) == bits(&after_kill),
+        "resume after the kill differs"
+    );
+    assert_eq!(
+        steps_in_curve(killed_dir.path()),
+        (0..6).collect::<Vec<_>>()
+    );
+    assert!(killed_dir.path().join("curve.png").exists());
+    assert!(killed_dir.path().join("model.safetensors").exists());
+}
+
+/// A NaN input at step 3 makes the loss NaN: the run stops with an error naming step 3, and the
+/// checkpoint on disk is still the one written after step 2, byte for byte.
+#[test]
+fn a_non_finite_loss_stops_the_run_before_anything_is_written() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut trainer = Trainer::new(args()).unwrap();
+    let never = AtomicBool::new(false);
+    let go = |trainer: &mut Trainer, stop_at| {
+        run(
+            trainer,
+            &source(Some(3)),
+            &[],
+            dir.path(),
+            &options(stop_at),
+            &never,
+            &mut |_: Event| {},
+        )
+    };
+    go(&mut trainer, Some(2)).unwrap();
+    let state = std::fs::read(dir.path().join("state.safetensors")).unwrap();
+    let model = std::fs::read(dir.path().join("model.safetensors")).unwrap();
+    let before = bits(&trainer);
+    let err = go(&mut trainer, None).unwrap_err();
+    assert_eq!(
+        err,
+        TrainError::NotFinite {
+            step: 3,
+            what: "loss"
+        }
+    );
+    assert!(err.to_string().contains("step 3"), "{err}");
+    assert_eq!(trainer.steps_done(), 3, "step 2 ran, step 3 did not");
+    assert!(bits(&trainer) != before);
+    // Step 2 ran after the checkpoint but no checkpoint was due (every 2 steps); nothing new.
+    assert_eq!(
+        std::fs::read(dir.path().join("state.safetensors")).unwrap(),
+        state
+    );
+    assert_eq!(
+        std::fs::read(dir.path().join("model.safetensors")).unwrap(),
+        model
+    );
+    assert_eq!(steps_in_curve(dir.path()), vec![0, 1, 2]);
+}
