@@ -1,7 +1,7 @@
 //! Inference on images of any size (spec §4): edge-replicate padding to a multiple of 32 (IGEV's
 //! `InputPadder`, "sintel" mode), the network, and the crop back.
 
-use super::model::Dmio;
+use super::model::{Dmio, Stage};
 use crate::tensor::{Float, Tensor};
 
 /// Padding `(top, bottom, left, right)` of an `h × w` image to multiples of 32: the odd pixel
@@ -41,6 +41,17 @@ impl<T: Float> Dmio<T> {
     /// The final full-resolution disparity `[B, 1, H, W]` for images `[B, 3, H, W]` in
     /// `[0, 255]` of any size, after `iters` iterations (spec §4, §15.4). Records nothing.
     pub fn infer(&self, left: &Tensor<T>, right: &Tensor<T>, iters: usize) -> Tensor<T> {
+        self.infer_observed(left, right, iters, &mut |_| {})
+    }
+
+    /// [`Dmio::infer`], showing `observe` each stage of the padded computation as it completes.
+    pub fn infer_observed(
+        &self,
+        left: &Tensor<T>,
+        right: &Tensor<T>,
+        iters: usize,
+        observe: &mut dyn FnMut(Stage<'_, T>),
+    ) -> Tensor<T> {
         assert_eq!(
             left.shape(),
             right.shape(),
@@ -48,6 +59,6 @@ impl<T: Float> Dmio<T> {
         );
         let pad = padding(left.shape()[2], left.shape()[3]);
         let (l, r) = (pad_replicate(left, pad), pad_replicate(right, pad));
-        crop(&self.infer_aligned(&l, &r, iters), pad)
+        crop(&self.infer_aligned_observed(&l, &r, iters, observe), pad)
     }
 }

@@ -11,5 +11,7 @@ pub mod geometry;
 pub mod inference;
 pub mod loss;
 pub mod model;
+pub mod trace;
 pub mod update;
 pub mod upsample;
+pub mod verify;

@@ -288,9 +288,22 @@ impl<T: Float> Dmio<T> {
     /// multiples of 32: no tape, `iters` steps at `t = k/N`, only the last prediction upsampled.
     /// Call `set_training(false)` first for the running statistics.
     pub fn infer_aligned(&self, left: &Tensor<T>, right: &Tensor<T>, iters: usize) -> Tensor<T> {
+        self.infer_aligned_observed(left, right, iters, &mut |_| {})
+    }
+
+    /// [`Dmio::infer_aligned`], showing `observe` each stage as it completes (for progress
+    /// reports and for tracing the intermediate tensors).
+    pub fn infer_aligned_observed(
+        &self,
+        left: &Tensor<T>,
+        right: &Tensor<T>,
+        iters: usize,
+        observe: &mut dyn FnMut(Stage<'_, T>),
+    ) -> Tensor<T> {
         assert!(iters > 0, "infer: need at least one iteration");
         let tape = Tape::inference();
         let enc = self.encode(&tape, left, right, false);
+        observe(Stage::Encoded(&enc));
         let d0 = enc.volumes.d0.value().clone();
         let batch = d0.shape()[0];
         let mut hidden = enc.context.hidden.clone();
@@ -298,7 +311,7 @@ impl<T: Float> Dmio<T> {
         let mut last = None;
         for k in 0..iters {
             let t = vec![inference_time(k, iters); batch];
-            let (_, out) = self.step(&tape, &enc, &mut hidden, &state, Some(&t));
+            let (lookup, out) = self.step(&tape, &enc, &mut hidden, &state, Some(&t));
             let (next, shown) = match self.config.update {
                 UpdateRule::Residual => {
                     let d = out.delta.value().zip_same(&state, "infer", |a, b| a + b);
@@ -318,6 +331,13 @@ impl<T: Float> Dmio<T> {
                     (next, d)
                 }
             };
+            observe(Stage::Iteration {
+                k,
+                lookup: &lookup,
+                disp: &shown,
+                mask: &out.mask_feature,
+                stem_2x: &enc.stem_2x,
+            });
             state = next;
             last = Some((shown, out.mask_feature));
         }
@@ -325,4 +345,19 @@ impl<T: Float> Dmio<T> {
         let up = self.upsample(&tape, &Var::constant(disp), &mask, &enc.stem_2x);
         up.value().clone()
     }
+}
+
+/// A stage of inference, as [`Dmio::infer_aligned_observed`] shows it.
+pub enum Stage<'a, T: Float> {
+    /// Features, volumes, `D0` and context are computed (spec §2 stages 1–9).
+    Encoded(&'a Encoded<T>),
+    /// Update iteration `k` (0-based) is done: its geometry lookup, its 1/4-resolution prediction
+    /// `disp` and the mask feature with the left `stem_2x` that would upsample it.
+    Iteration {
+        k: usize,
+        lookup: &'a Var<T>,
+        disp: &'a Tensor<T>,
+        mask: &'a Var<T>,
+        stem_2x: &'a Var<T>,
+    },
 }

@@ -45,7 +45,8 @@ GENERATOR = "tests/reference/mirror/make_mirror_fixtures.py"
 SEED = 20240605
 BATCH, HEIGHT, WIDTH = 2, 64, 128
 TRAIN_ITERS = 3
-PAD_CROP = (0, 3, 5, 57, 113)  # sample, top, left, height, width of the padding test input
+PAD_CROP = (0, 3, 5, 57, 113)
+VERIFY_ITERS = 3  # iterations of the dmio-verify reference (eval mode, on the padding input)  # sample, top, left, height, width of the padding test input
 
 
 def count(model: nn.Module, prefix: str = "") -> int:
@@ -356,6 +357,17 @@ def build() -> dict[str, tuple[bytes, int]]:
     keep = ("infer.", "loss.", "grad.", "state_after.", "d0", "disp.", "disp_full.")
     itensors.update({k: v for k, v in run(icfg, imodel, inputs, None, "small").items() if k.startswith(keep)})
     out["igev_tiny"] = (serialize(itensors, metadata(icfg, desc, {"fixture": "igev_tiny"})), count(imodel))
+
+    print("verify_tiny:")
+    model.load_state_dict(tiny_state)
+    model.eval()
+    rec = model.trace(pl, pr, VERIFY_ITERS)
+    assert torch.equal(rec["final"], model.infer(pl, pr, iters=VERIFY_ITERS))
+    vtensors = {"input.left": pl, "input.right": pr}
+    vtensors.update({k: v.contiguous() for k, v in rec.items()})
+    vmeta = metadata(cfg, {"*": "dmio verify reference without model.* weights (splitmix64 formula)"},
+                     {"fixture": "verify_tiny", "iters": str(VERIFY_ITERS)})
+    out["verify_tiny"] = (serialize(vtensors, vmeta), count(model))
     return out
 
 

@@ -188,6 +188,33 @@ class DMIO(nn.Module):
         return d0_full, preds
 
     @torch.no_grad()
+    def trace(self, left, right, iters):
+        """Inference like ``infer`` (call ``eval()`` first), returning every intermediate under the
+        names of ``dmio verify`` (src/dmio/trace.rs): the padded computation's features, volumes,
+        ``d0``, context, ``lookup.k``, ``disp.k``, ``disp_full.k``, and ``final`` cropped."""
+        cfg = self.cfg
+        h, w = left.shape[-2:]
+        pl, pr, pt, pb = pad_amounts(h, w)
+        left = F.pad(left, (pl, pr, pt, pb), mode="replicate")
+        right = F.pad(right, (pl, pr, pt, pb), mode="replicate")
+        rec = {}
+        st = self.encode(left, right, False, rec)
+        d0, net, state = st["d0"], st["net"], st["d0"]
+        for k in range(iters):
+            t = [k / iters] * left.shape[0] if cfg.time_encoder else None
+            rec[f"lookup.{k}"] = st["geo"].lookup(state)
+            net, mask, out = self.step(st, net, state, t, k, {})
+            if cfg.update == "residual":
+                state = final = state + out
+            else:
+                final = d0 + out
+                state = d0 + (1.0 - beta(cfg.schedule, (k + 1) / iters)) * out if cfg.reproject else final
+            rec[f"disp.{k}"] = final
+            rec[f"disp_full.{k}"] = self.upsample_disp(final, mask, st["stem_2x"])
+        rec["final"] = rec[f"disp_full.{iters - 1}"][..., pt:pt + h, pl:pl + w]
+        return rec
+
+    @torch.no_grad()
     def infer(self, left, right, iters=None):
         """Inference (call ``eval()`` first): pads to a multiple of 32 (edge replication), runs N
         iterations and crops back. Returns ``[B, 1, H, W]``."""
