@@ -3,9 +3,10 @@
 //!
 //! - `infer`: the `dmio` preset (full size) on one 256×512 pair, N = 8 iterations, no tape;
 //! - `train`: one training step of the `tiny` preset (forward, backward, clipping, AdamW) on a
-//!   batch of two 128×256 crops with the preset's 8 iterations.
+//!   batch of two 128×256 crops with the preset's 8 iterations;
+//! - `train4`: the same step on a batch of four (issue 7's throughput case).
 //!
-//! `cargo bench --bench network -- infer` (or `train`) prints `<case> <seconds> <peak RSS MiB>`
+//! `cargo bench --bench network -- infer` (or `train`, `train4`) prints `<case> <seconds> <peak RSS MiB>`
 //! and a per-stage breakdown of the timed run; `benches/torch_network.py` runs both cases here
 //! and in the PyTorch mirror and prints the ratios.
 
@@ -145,19 +146,19 @@ fn merge_repeated(st: &mut Stages) {
     st.0 = merged;
 }
 
-/// One training step of the `tiny` preset on 2 × 128×256.
-fn train() {
+/// One training step of the `tiny` preset on `batch` × 128×256, printed as case `name`.
+fn train(name: &str, batch: usize) {
     let config = Config::tiny();
     let net = Dmio::<f32>::new(config.clone(), 0);
     net.set_training(true);
     net.freeze_batch_norms_2d();
-    let (left, right) = pair(2, 128, 256);
-    let gt = Tensor::full(&[2, 1, 128, 256], 20.0);
-    let valid = Tensor::ones(&[2, 1, 128, 256]);
+    let (left, right) = pair(batch, 128, 256);
+    let gt = Tensor::full(&[batch, 1, 128, 256], 20.0);
+    let valid = Tensor::ones(&[batch, 1, 128, 256]);
     let mut opt = AdamW::new(net.parameters(), AdamWConfig::default());
     let iters = config.train_iters;
     let times: Vec<Vec<f64>> = (0..iters)
-        .map(|k| vec![(k as f64 + 0.5) / iters as f64; 2])
+        .map(|k| vec![(k as f64 + 0.5) / iters as f64; batch])
         .collect();
     let mut st = Stages::default();
     let start = Instant::now();
@@ -173,19 +174,20 @@ fn train() {
         zero_grad(opt.params());
     });
     let total = start.elapsed().as_secs_f64();
-    println!("train {total:.3} {:.1}", peak_rss_mib());
+    println!("{name} {total:.3} {:.1}", peak_rss_mib());
     st.print();
 }
 
 fn main() {
     let case = std::env::args()
         .skip(1)
-        .find(|a| a == "infer" || a == "train");
+        .find(|a| ["infer", "train", "train4"].contains(&a.as_str()));
     match case.as_deref() {
         Some("infer") => infer(),
-        Some("train") => train(),
+        Some("train") => train("train", 2),
+        Some("train4") => train("train4", 4),
         _ => {
-            eprintln!("usage: cargo bench --bench network -- infer|train");
+            eprintln!("usage: cargo bench --bench network -- infer|train|train4");
         }
     }
 }

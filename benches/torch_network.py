@@ -47,13 +47,14 @@ def torch_case(case: str) -> None:
     else:
         cfg = Config.preset_named("tiny")
         model = DMIO(cfg).set_training_mode()
-        left = torch.rand(2, 3, 128, 256, generator=gen) * 255
-        right = torch.rand(2, 3, 128, 256, generator=gen) * 255
-        gt = torch.full((2, 1, 128, 256), 20.0)
-        valid = torch.ones(2, 1, 128, 256)
+        b = 4 if case == "train4" else 2
+        left = torch.rand(b, 3, 128, 256, generator=gen) * 255
+        right = torch.rand(b, 3, 128, 256, generator=gen) * 255
+        gt = torch.full((b, 1, 128, 256), 20.0)
+        valid = torch.ones(b, 1, 128, 256)
         opt = torch.optim.AdamW(model.parameters(), lr=2e-4, weight_decay=1e-5, eps=1e-8)
         n = cfg.train_iters
-        times = [[(k + 0.5) / n] * 2 for k in range(n)]
+        times = [[(k + 0.5) / n] * b for k in range(n)]
         start = time.perf_counter()
         d0_full, preds = model.train_forward(left, right, gt, valid, times=times, iters=n)
         loss = total_loss(d0_full, preds, gt, valid, cfg.max_disp)["total"]
@@ -80,7 +81,8 @@ def main() -> int:
         return 0
     env = dict(os.environ, RAYON_NUM_THREADS="2")
     subprocess.run(["cargo", "build", "--release", "--bench", "network"], cwd=ROOT, check=True, env=env)
-    for case in ("infer", "train"):
+    cases = sys.argv[1:] or ["infer", "train", "train4"]
+    for case in cases:
         ours = subprocess.run(["cargo", "bench", "--bench", "network", "--", case], cwd=ROOT, env=env,
                               check=True, capture_output=True, text=True).stdout
         theirs = subprocess.run([sys.executable, __file__, "--torch-case", case], cwd=ROOT, env=env,

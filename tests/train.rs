@@ -39,7 +39,7 @@ impl BatchSource for RandomDots {
         Ok(Batch {
             left,
             right,
-            gt: Tensor::full(&[b, 1, h, w], d as f32),
+            disparity: Tensor::full(&[b, 1, h, w], d as f32),
             valid: Tensor::ones(&[b, 1, h, w]),
         })
     }

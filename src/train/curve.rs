@@ -135,7 +135,7 @@ fn moving_average(points: &[(f64, f64)], window: usize) -> Vec<(f64, f64)> {
 
 type DrawResult = Result<(), Box<dyn std::error::Error>>;
 
-/// Loss (log scale) on the left, EPE (training, smoothed, and each validation set) on the right.
+/// Loss on the left, EPE (training, smoothed, and each validation set) on the right.
 fn draw(path: &Path, train: &[Vec<String>], val: &[Vec<String>]) -> DrawResult {
     // Registering the same font again is harmless; it fails only for a broken font file.
     plotters::style::register_font("sans-serif", FontStyle::Normal, FONT)
@@ -148,26 +148,22 @@ fn draw(path: &Path, train: &[Vec<String>], val: &[Vec<String>]) -> DrawResult {
     };
     let (loss, epe) = (column(train, 1), column(train, 2));
     let window = (loss.len() / 50).max(1);
-    let last_step = loss.last().map_or(1.0, |p| p.0.max(1.0));
+    let val_steps = val.iter().filter_map(|r| r.first()?.parse::<f64>().ok());
+    let last_step = loss
+        .iter()
+        .map(|p| p.0)
+        .chain(val_steps)
+        .fold(1.0, f64::max);
     let root = BitMapBackend::new(path, (1200, 450)).into_drawing_area();
     root.fill(&WHITE)?;
     let (left, right) = root.split_horizontally(600);
-    let range = |pts: &[(f64, f64)]| {
-        let lo = pts.iter().map(|p| p.1).fold(f64::INFINITY, f64::min);
-        let hi = pts.iter().map(|p| p.1).fold(0.0, f64::max);
-        if lo.is_finite() && hi > lo {
-            (lo, hi)
-        } else {
-            (0.1, 10.0)
-        }
-    };
-    let (lo, hi) = range(&loss);
+    let top = |pts: &[(f64, f64)]| 1.05 * pts.iter().map(|p| p.1).fold(1e-3, f64::max);
     let mut chart = ChartBuilder::on(&left)
         .caption("training loss", ("sans-serif", 22))
         .margin(12)
         .x_label_area_size(36)
         .y_label_area_size(60)
-        .build_cartesian_2d(0.0..last_step, (lo * 0.9..hi * 1.1).log_scale())?;
+        .build_cartesian_2d(0.0..last_step, 0.0..top(&loss))?;
     chart.configure_mesh().x_desc("step").draw()?;
     chart.draw_series(LineSeries::new(loss.clone(), RGBColor(180, 200, 230)))?;
     chart
@@ -201,13 +197,12 @@ fn draw(path: &Path, train: &[Vec<String>], val: &[Vec<String>]) -> DrawResult {
         .chain(series.iter().flat_map(|s| &s.1))
         .copied()
         .collect();
-    let (lo, hi) = range(&all);
     let mut chart = ChartBuilder::on(&right)
         .caption("end-point error (px)", ("sans-serif", 22))
         .margin(12)
         .x_label_area_size(36)
         .y_label_area_size(60)
-        .build_cartesian_2d(0.0..last_step, (lo * 0.9..hi * 1.1).log_scale())?;
+        .build_cartesian_2d(0.0..last_step, 0.0..top(&all))?;
     chart.configure_mesh().x_desc("step").draw()?;
     chart
         .draw_series(LineSeries::new(moving_average(&epe, window), BLUE))?

@@ -8,6 +8,7 @@ pub mod run;
 pub mod source;
 pub mod state;
 pub mod trainer;
+pub mod validation;
 
 use std::fmt;
 

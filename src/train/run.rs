@@ -140,7 +140,7 @@ fn evaluate(trainer: &Trainer, set: &ValidationSet, iters: usize) -> (f64, f64) 
         let it = pred
             .data()
             .iter()
-            .zip(pair.gt.data())
+            .zip(pair.disparity.data())
             .zip(pair.valid.data());
         for ((&p, &g), &v) in it {
             if v > 0.5 && g.is_finite() {

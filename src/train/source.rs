@@ -1,22 +1,148 @@
 //! Batches of training pairs. A source gives the batch of any step as a pure function of its seed
 //! and the step, so the step count is the whole data cursor and a resumed run sees the same data.
+//! Samples of a batch are built in parallel, each by one task, and stacked in order, so the
+//! result does not depend on the number of threads.
 
 use super::TrainError;
-use crate::tensor::Tensor;
-
-/// A batch of training pairs: `left`, `right` `[B, 3, H, W]` in `[0, 255]`; `gt` `[B, 1, H, W]`
-/// left-view disparity in pixels; `valid` `[B, 1, H, W]`, 1 where the ground truth is known.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Batch {
-    pub left: Tensor<f32>,
-    pub right: Tensor<f32>,
-    pub gt: Tensor<f32>,
-    pub valid: Tensor<f32>,
-}
+pub use crate::data::Batch;
+use crate::data::{DenseAugmentor, SceneGenerator, SparseAugmentor, StereoSample};
+use crate::io::datasets::{list_samples, Dataset, Sample};
+use crate::io::disparity::read_disparity;
+use crate::io::read_image;
+use crate::tensor::random::{derive_seed, rng};
+use rand::seq::SliceRandom;
+use rayon::prelude::*;
 
 /// Where the batches of a run come from.
 pub trait BatchSource: Sync {
     /// The batch of optimiser step `step` (0-based); the same for the same step, whatever else
     /// has been asked before and however many threads build it.
     fn batch(&self, step: u64) -> Result<Batch, TrainError>;
+}
+
+/// The endless procedural stream: step `k` takes scenes `k·B … k·B + B − 1` of the seed.
+pub struct ProceduralSource {
+    pub generator: SceneGenerator,
+    pub seed: u64,
+    pub batch: usize,
+}
+
+impl BatchSource for ProceduralSource {
+    fn batch(&self, step: u64) -> Result<Batch, TrainError> {
+        let start = step * self.batch as u64;
+        Ok(self.generator.batch(self.seed, start, self.batch))
+    }
+}
+
+/// The stream of the dataset sampler: which pair each batch slot reads.
+const ORDER_STREAM: u64 = 0x0D3E;
+/// The stream of the augmentation of each batch slot.
+const AUGMENT_STREAM: u64 = 0xA06;
+
+/// How the pairs of a dataset are augmented (spec §18.3).
+pub enum Augmentor {
+    /// Dense ground truth (Scene Flow, Middlebury).
+    Dense(DenseAugmentor),
+    /// Sparse ground truth (KITTI). The bridge target takes `D̄0` where the ground truth is
+    /// missing (spec §15.3); the densified target of spec §18.6 ([`crate::data::fill_nearest`])
+    /// is not wired into the loss yet.
+    Sparse(SparseAugmentor),
+}
+
+/// A dataset read from its official layout: epoch `e` visits the pairs in a seeded random order,
+/// slot `i` of the run (step `k`, batch position `b`, `i = k·B + b`) reads pair `order_e[i mod n]`
+/// and is augmented from its own seeded generator.
+pub struct DatasetSource {
+    pub samples: Vec<Sample>,
+    pub augmentor: Augmentor,
+    pub seed: u64,
+    pub batch: usize,
+}
+
+impl DatasetSource {
+    /// The training pairs of `name` (`sceneflow`, `kitti` = KITTI 2012 + 2015, `middlebury`) under
+    /// `root`, augmented to `crop`.
+    pub fn open(
+        name: &str,
+        root: &std::path::Path,
+        crop: (usize, usize),
+        seed: u64,
+        batch: usize,
+    ) -> Result<Self, TrainError> {
+        let list = |d: Dataset, split: &str| {
+            list_samples(d, split, root).map_err(|e| TrainError::Data(e.to_string()))
+        };
+        let (samples, augmentor) = match name {
+            "sceneflow" => (
+                list(Dataset::SceneFlow, "TRAIN")?,
+                Augmentor::Dense(DenseAugmentor::new(crop)),
+            ),
+            "kitti" => {
+                let mut s = list(Dataset::Kitti2012, "training")?;
+                s.extend(list(Dataset::Kitti2015, "training")?);
+                (s, Augmentor::Sparse(SparseAugmentor::new(crop)))
+            }
+            "middlebury" => (
+                list(Dataset::Middlebury, "trainingH")?,
+                Augmentor::Dense(DenseAugmentor::new(crop)),
+            ),
+            other => {
+                return Err(TrainError::Settings(format!(
+                    "--data {other}: expected procedural, sceneflow, kitti or middlebury"
+                )))
+            }
+        };
+        if samples.is_empty() {
+            return Err(TrainError::Data(format!(
+                "{}: no {name} training pairs found in the official layout",
+                root.display()
+            )));
+        }
+        Ok(Self {
+            samples,
+            augmentor,
+            seed,
+            batch,
+        })
+    }
+
+    /// The pair read by run slot `slot`.
+    fn pair_of(&self, slot: u64) -> &Sample {
+        let n = self.samples.len() as u64;
+        let mut order: Vec<usize> = (0..self.samples.len()).collect();
+        order.shuffle(&mut rng(derive_seed(self.seed, &[ORDER_STREAM, slot / n])));
+        &self.samples[order[(slot % n) as usize]]
+    }
+
+    /// Reads and augments the pair of run slot `slot`.
+    fn sample(&self, slot: u64) -> Result<StereoSample, TrainError> {
+        let pair = self.pair_of(slot);
+        let data = |e: crate::io::IoError| TrainError::Data(e.to_string());
+        let (left, right) = (
+            read_image(&pair.left).map_err(data)?,
+            read_image(&pair.right).map_err(data)?,
+        );
+        let gt = read_disparity(&pair.gt, pair.gt_format).map_err(data)?;
+        let raw = StereoSample::try_new(left, right, gt.disp, gt.valid)
+            .map_err(|e| TrainError::Data(format!("{}: {e}", pair.name)))?;
+        let mut r = rng(derive_seed(self.seed, &[AUGMENT_STREAM, slot]));
+        let augmented = match &self.augmentor {
+            Augmentor::Dense(a) => a.apply(&raw, &mut r),
+            Augmentor::Sparse(a) => a
+                .apply(&raw, &mut r)
+                .map_err(|e| TrainError::Data(format!("{}: {e}", pair.name)))?,
+        };
+        Ok(augmented)
+    }
+}
+
+impl BatchSource for DatasetSource {
+    fn batch(&self, step: u64) -> Result<Batch, TrainError> {
+        let first = step * self.batch as u64;
+        let samples: Result<Vec<StereoSample>, TrainError> = (0..self.batch as u64)
+            .into_par_iter()
+            .map(|b| self.sample(first + b))
+            .collect();
+        Ok(Batch::stack(&samples?))
+    }
 }

@@ -95,7 +95,7 @@ impl Trainer {
             &tape,
             &batch.left,
             &batch.right,
-            &batch.gt,
+            &batch.disparity,
             &batch.valid,
             iters,
             &times,
@@ -104,13 +104,13 @@ impl Trainer {
         let loss = total_loss(
             &out.d0_full,
             &out.disp_full,
-            &batch.gt,
+            &batch.disparity,
             &batch.valid,
             max_disp,
         );
         let value = loss.total.value().item() as f64;
         let last = out.disp_full.last().expect("at least one iteration");
-        let epe = end_point_error(last.value(), &batch.gt, &batch.valid, max_disp);
+        let epe = end_point_error(last.value(), &batch.disparity, &batch.valid, max_disp);
         let params = self.optimizer.params().to_vec();
         if !value.is_finite() {
             return Err(TrainError::NotFinite { step, what: "loss" });

@@ -1,0 +1,335 @@
+//! What the subcommands share: the error type and its exit codes, the model options and
+//! checkpoint loading, the up-front checks of inputs and outputs, and the final summary line.
+
+use crate::dmio::config::Config;
+use crate::dmio::model::Dmio;
+use crate::io::{check_output_path, read_image, IoError};
+use crate::layers::checkpoint::load_checkpoint;
+use crate::layers::Module;
+use crate::tensor::io::SafetensorsFile;
+use crate::tensor::Tensor;
+use clap::Args;
+use serde_json::Value;
+use std::fmt;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// The most iterations a run may ask for.
+pub const MAX_ITERS: usize = 32;
+
+/// The smallest image side the network takes (its coarsest feature map is 1/32).
+pub const MIN_SIDE: usize = 32;
+
+/// Why a subcommand failed. Bad input (a file, an image, a checkpoint, an argument) exits
+/// with code 2; any other failure with 1. The message is one line naming the file or option.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum CliError {
+    /// Something the user gave is wrong: exit code 2.
+    Input(String),
+    /// The run itself failed (e.g. a write to a full disk): exit code 1.
+    Failed(String),
+}
+
+impl CliError {
+    /// A bad-input error.
+    pub fn input(message: impl Into<String>) -> Self {
+        Self::Input(message.into())
+    }
+
+    /// The process exit code: 2 for bad input, 1 otherwise.
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            Self::Input(_) => 2,
+            Self::Failed(_) => 1,
+        }
+    }
+}
+
+impl fmt::Display for CliError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Input(m) | Self::Failed(m) => f.write_str(m),
+        }
+    }
+}
+
+impl std::error::Error for CliError {}
+
+impl From<IoError> for CliError {
+    fn from(e: IoError) -> Self {
+        Self::Input(e.to_string())
+    }
+}
+
+/// Prints `error: <message>` on stderr and gives the exit code (for the binary's `main`).
+pub fn exit_with(result: Result<(), CliError>) -> std::process::ExitCode {
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            std::process::ExitCode::from(e.exit_code())
+        }
+    }
+}
+
+/// The options that choose and run a model.
+#[derive(Args, Debug, Clone)]
+pub struct ModelArgs {
+    /// Checkpoint (safetensors). A file written by dmio carries its config; a bare state_dict
+    /// (e.g. converted from the official IGEV .pth, `module.` prefix accepted) needs --preset.
+    #[arg(long, value_name = "W.safetensors")]
+    pub weights: PathBuf,
+    /// Network preset: igev, dmio or tiny. With a checkpoint that carries its config, the two
+    /// must agree.
+    #[arg(long, value_name = "NAME")]
+    pub preset: Option<String>,
+    /// Update iterations N, 1 to 32 (default: the config's, 32 for igev/dmio, 8 for tiny).
+    #[arg(long, value_name = "N")]
+    pub iters: Option<usize>,
+    /// Maximum disparity of the cost volume at full resolution, a multiple of 32 (default: the
+    /// config's).
+    #[arg(long, value_name = "M")]
+    pub max_disp: Option<usize>,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// A loaded network and the iteration count to run it with.
+pub struct Model {
+    pub net: Dmio<f32>,
+    pub iters: usize,
+}
+
+/// Fields of a config that do not change the network a checkpoint holds: the preset's name, the
+/// training-only settings and the run-time defaults (`--iters`, `--max-disp` override those).
+const RUNTIME_FIELDS: [&str; 5] = [
+    "preset",
+    "train_iters",
+    "infer_iters",
+    "max_disp",
+    "training",
+];
+
+/// The first field (dotted path) where two config JSON objects differ, with both values.
+fn first_difference(a: &Value, b: &Value, prefix: &str) -> Option<(String, String, String)> {
+    match (a, b) {
+        (Value::Object(x), Value::Object(y)) => {
+            let mut keys: Vec<&String> = x.keys().chain(y.keys()).collect();
+            keys.sort();
+            keys.dedup();
+            keys.into_iter()
+                .filter(|k| !(prefix.is_empty() && RUNTIME_FIELDS.contains(&k.as_str())))
+                .find_map(|k| {
+                    let (va, vb) = (
+                        x.get(k).unwrap_or(&Value::Null),
+                        y.get(k).unwrap_or(&Value::Null),
+                    );
+                    first_difference(va, vb, &format!("{prefix}{k}."))
+                })
+        }
+        _ if a == b => None,
+        _ => Some((
+            prefix.trim_end_matches('.').to_string(),
+            a.to_string(),
+            b.to_string(),
+        )),
+    }
+}
+
+/// At most `n` of the "; "-separated problems of a checkpoint error, so that a file with
+/// hundreds of wrong tensors still gives a readable line.
+fn shorten(message: &str, n: usize) -> String {
+    let parts: Vec<&str> = message.split("; ").collect();
+    match parts.len() > n {
+        true => format!("{}; … and {} more", parts[..n].join("; "), parts.len() - n),
+        false => message.to_string(),
+    }
+}
+
+impl ModelArgs {
+    /// Checks the options that need no file: `--iters` range, `--max-disp`, the preset name.
+    /// Run before anything is read, so a bad option fails at once.
+    pub fn check(&self) -> Result<(), CliError> {
+        if let Some(n) = self.iters {
+            check_iters(n)?;
+        }
+        if let Some(m) = self.max_disp {
+            if m == 0 || m % 32 != 0 {
+                return Err(CliError::input(format!(
+                    "--max-disp {m}: must be a positive multiple of 32"
+                )));
+            }
+        }
+        if let Some(p) = &self.preset {
+            Config::preset(p)
+                .map_err(|e| CliError::input(format!("--preset {p}: {}", e.problem)))?;
+        }
+        Ok(())
+    }
+
+    /// The config the checkpoint is run with: the file's own (checked against `--preset` if
+    /// given), or the preset's for a bare state_dict; `--max-disp` applied; validated.
+    pub fn config(&self) -> Result<Config, CliError> {
+        let shown = self.weights.display();
+        let file = SafetensorsFile::open(&self.weights).map_err(|e| CliError::input(e.0))?;
+        let meta = file.metadata().map_err(|e| CliError::input(e.0))?;
+        let preset = match &self.preset {
+            Some(p) => Some(
+                Config::preset(p)
+                    .map_err(|e| CliError::input(format!("--preset {p}: {}", e.problem)))?,
+            ),
+            None => None,
+        };
+        let mut config = match (meta.get(crate::dmio::checkpoint::CONFIG_KEY), preset) {
+            (Some(text), preset) => {
+                let own = Config::from_json(text)
+                    .map_err(|e| CliError::input(format!("{shown}: {e}")))?;
+                if let Some(p) = preset {
+                    if let Some((field, mine, theirs)) =
+                        first_difference(&own.to_json(), &p.to_json(), "")
+                    {
+                        return Err(CliError::input(format!(
+                            "{shown}: the checkpoint's config (preset {:?}) disagrees with --preset {}: {field} is {mine} in the file, {theirs} in the preset",
+                            own.preset, p.preset
+                        )));
+                    }
+                }
+                own
+            }
+            (None, Some(p)) => p,
+            (None, None) => {
+                return Err(CliError::input(format!(
+                    "{shown}: the checkpoint has no config (a bare state_dict): name its preset with --preset igev|dmio|tiny"
+                )))
+            }
+        };
+        if let Some(m) = self.max_disp {
+            config.max_disp = m;
+        }
+        config
+            .validate()
+            .map_err(|e| CliError::input(format!("{shown}: {e}")))?;
+        Ok(config)
+    }
+
+    /// Loads the checkpoint strictly (an error names each missing, unexpected or misshaped
+    /// tensor) into a network in evaluation mode, and settles the iteration count.
+    pub fn load(&self) -> Result<Model, CliError> {
+        let config = self.config()?;
+        let iters = self.iters.unwrap_or(config.infer_iters);
+        check_iters(iters)?;
+        let net = Dmio::<f32>::new(config, 0);
+        load_checkpoint(&self.weights, &net).map_err(|e| CliError::input(shorten(&e.0, 6)))?;
+        net.set_training(false);
+        Ok(Model { net, iters })
+    }
+}
+
+/// `n` iterations are allowed (1 to [`MAX_ITERS`]).
+pub fn check_iters(n: usize) -> Result<(), CliError> {
+    match (1..=MAX_ITERS).contains(&n) {
+        true => Ok(()),
+        false => Err(CliError::input(format!(
+            "--iters {n}: the number of iterations must be between 1 and {MAX_ITERS}"
+        ))),
+    }
+}
+
+/// Checks every output path before any work is done (see [`check_output_path`]).
+pub fn check_outputs<'a>(paths: impl IntoIterator<Item = &'a PathBuf>) -> Result<(), CliError> {
+    for p in paths {
+        check_output_path(p)?;
+    }
+    Ok(())
+}
+
+/// `(H, W)` of a `[.., H, W]` tensor.
+pub fn size_of(t: &Tensor<f32>) -> (usize, usize) {
+    let s = t.shape();
+    (s[s.len() - 2], s[s.len() - 1])
+}
+
+/// Reads a stereo pair: both images must have the same size, at least [`MIN_SIDE`] on a side.
+pub fn read_pair(left: &Path, right: &Path) -> Result<(Tensor<f32>, Tensor<f32>), CliError> {
+    let l = read_image(left)?;
+    let (h, w) = size_of(&l);
+    if h < MIN_SIDE || w < MIN_SIDE {
+        return Err(CliError::input(format!(
+            "{}: the image is {w}x{h}; both sides must be at least {MIN_SIDE} px",
+            left.display()
+        )));
+    }
+    let r = read_image(right)?;
+    let (rh, rw) = size_of(&r);
+    if (rh, rw) != (h, w) {
+        return Err(CliError::input(format!(
+            "{}: the right image is {rw}x{rh} but the left image {} is {w}x{h}",
+            right.display(),
+            left.display()
+        )));
+    }
+    Ok((l, r))
+}
+
+/// Peak resident memory of this process in MiB (`VmHWM` of `/proc/self/status`; 0 where that
+/// is not available).
+pub fn peak_memory_mib() -> f64 {
+    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
+    let kib = status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmHWM:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<f64>().ok())
+        .unwrap_or(0.0);
+    kib / 1024.0
+}
+
+/// Wall-clock bookkeeping of a run, for the final summary line.
+pub struct RunClock {
+    start: Instant,
+    network: f64,
+}
+
+impl Default for RunClock {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl RunClock {
+    /// Starts the clock.
+    pub fn new() -> Self {
+        Self {
+            start: Instant::now(),
+            network: 0.0,
+        }
+    }
+
+    /// Runs `f`, counting its time as network time.
+    pub fn network<R>(&mut self, f: impl FnOnce() -> R) -> R {
+        let t = Instant::now();
+        let out = f();
+        self.network += t.elapsed().as_secs_f64();
+        out
+    }
+
+    /// Seconds since the start.
+    pub fn total(&self) -> f64 {
+        self.start.elapsed().as_secs_f64()
+    }
+
+    /// Seconds spent in [`RunClock::network`].
+    pub fn network_seconds(&self) -> f64 {
+        self.network
+    }
+
+    /// `dmio <command>: 12.34 s (network 11.90 s), peak memory 812.4 MiB`, printed on stderr.
+    pub fn summary(&self, command: &str) -> String {
+        format!(
+            "dmio {command}: {:.2} s (network {:.2} s), peak memory {:.1} MiB",
+            self.total(),
+            self.network,
+            peak_memory_mib()
+        )
+    }
+}

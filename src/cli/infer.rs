@@ -1,0 +1,152 @@
+//! `dmio infer`: the disparity of one stereo pair, written as PFM, KITTI 16-bit PNG and/or a
+//! colour-mapped PNG.
+
+use super::common::{check_outputs, read_pair, size_of, CliError, Model, ModelArgs, RunClock};
+use super::pipeline::{infer_staged, Stage};
+use super::progress::Progress;
+use crate::io::colormap::write_color_png;
+use crate::io::{write_kitti_png, write_pfm, IoError};
+use crate::tensor::Tensor;
+use clap::Args;
+use std::path::{Path, PathBuf};
+
+/// Where the disparity map goes (each optional).
+#[derive(Args, Debug, Clone, Default)]
+pub struct OutputArgs {
+    /// Write the disparity as PFM (float; Middlebury/SceneFlow convention: bottom-to-top rows,
+    /// little-endian, scale -1).
+    #[arg(long, value_name = "D.pfm")]
+    pub out: Option<PathBuf>,
+    /// Write the disparity as a KITTI 16-bit PNG: round(256·d), 0 = invalid (d ≤ 0).
+    #[arg(long, value_name = "D.png")]
+    pub png16: Option<PathBuf>,
+    /// Write a colour-mapped PNG (turbo over the map's own range, which is printed).
+    #[arg(long, value_name = "D_color.png")]
+    pub color: Option<PathBuf>,
+}
+
+impl OutputArgs {
+    /// The paths given.
+    pub fn paths(&self) -> Vec<&PathBuf> {
+        [&self.out, &self.png16, &self.color]
+            .into_iter()
+            .flatten()
+            .collect()
+    }
+
+    /// Checks every output path before any work (its folder must exist).
+    pub fn check(&self) -> Result<(), CliError> {
+        check_outputs(self.paths())
+    }
+
+    /// Writes the outputs, each atomically; if one fails, the ones this call wrote are removed
+    /// again so that a failed run leaves no output. Returns one line per file written.
+    pub fn write(&self, disp: &Tensor<f32>) -> Result<Vec<String>, CliError> {
+        let write_one = |kind: usize, p: &Path| -> Result<String, IoError> {
+            let shown = p.display();
+            Ok(match kind {
+                0 => {
+                    write_pfm(p, disp)?;
+                    format!("wrote {shown} (PFM)")
+                }
+                1 => {
+                    write_kitti_png(p, disp)?;
+                    format!("wrote {shown} (KITTI 16-bit PNG, 256·d)")
+                }
+                _ => {
+                    let (lo, hi) = write_color_png(p, disp)?;
+                    format!("wrote {shown} (turbo colour map: {lo:.2} px dark blue … {hi:.2} px dark red)")
+                }
+            })
+        };
+        let mut lines = Vec::new();
+        let mut written: Vec<&Path> = Vec::new();
+        for (kind, path) in [&self.out, &self.png16, &self.color]
+            .into_iter()
+            .enumerate()
+        {
+            let Some(path) = path else { continue };
+            match write_one(kind, path) {
+                Ok(line) => {
+                    lines.push(line);
+                    written.push(path);
+                }
+                Err(e) => {
+                    for p in written {
+                        let _ = std::fs::remove_file(p);
+                    }
+                    return Err(e.into());
+                }
+            }
+        }
+        Ok(lines)
+    }
+}
+
+/// `dmio infer`.
+#[derive(Args, Debug, Clone)]
+pub struct InferArgs {
+    /// Left image (PNG or JPEG; 8- or 16-bit; gray, RGB or RGBA).
+    #[arg(long, value_name = "L")]
+    pub left: PathBuf,
+    /// Right image, the same size as the left.
+    #[arg(long, value_name = "R")]
+    pub right: PathBuf,
+    #[command(flatten)]
+    pub model: ModelArgs,
+    #[command(flatten)]
+    pub output: OutputArgs,
+}
+
+/// Runs the network on one pair with a progress bar over its stages; `prefix` goes in front of
+/// each stage label (e.g. the sample's name). The time counts as network time.
+pub fn run_network(
+    model: &Model,
+    left: &Tensor<f32>,
+    right: &Tensor<f32>,
+    progress: &Progress,
+    prefix: &str,
+    clock: &mut RunClock,
+) -> Tensor<f32> {
+    let mut on_stage = |stage: Stage, done: bool| match done {
+        true => progress.step(),
+        false => progress.stage(format!("{prefix}{}", stage.label())),
+    };
+    clock.network(|| infer_staged(&model.net, left, right, model.iters, &mut on_stage))
+}
+
+/// The range line of a disparity map.
+pub fn describe(disp: &Tensor<f32>) -> String {
+    let (h, w) = size_of(disp);
+    let (lo, hi) = disp
+        .data()
+        .iter()
+        .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &v| {
+            (lo.min(v), hi.max(v))
+        });
+    format!("disparity {w}x{h}: min {lo:.3} px, max {hi:.3} px")
+}
+
+/// `dmio infer`: every check (options, output folders, images, checkpoint) before the network
+/// runs; then the network; then the outputs, each written atomically.
+pub fn run(args: &InferArgs) -> Result<(), CliError> {
+    let mut clock = RunClock::new();
+    args.model.check()?;
+    if args.output.paths().is_empty() {
+        return Err(CliError::input(
+            "nothing to write: give --out D.pfm, --png16 D.png and/or --color D_color.png",
+        ));
+    }
+    args.output.check()?;
+    let (left, right) = read_pair(&args.left, &args.right)?;
+    let model = args.model.load()?;
+    let mut progress = Progress::new(super::pipeline::Stage::count(model.iters), args.model.quiet);
+    let disp = run_network(&model, &left, &right, &progress, "", &mut clock);
+    progress.finish();
+    println!("{}", describe(&disp));
+    for line in args.output.write(&disp)? {
+        println!("{line}");
+    }
+    eprintln!("{}", clock.summary("infer"));
+    Ok(())
+}

@@ -1,0 +1,275 @@
+//! `dmio train`: trains a preset on procedural scenes or a dataset, with a progress bar,
+//! validation, checkpoints every K steps and on Ctrl-C, and `--resume`.
+
+use super::common::CliError;
+use crate::data::{Photos, SceneGenerator, SceneParams};
+use crate::train::args::{DataSpec, TrainArgs};
+use crate::train::run::{run as run_loop, Event, Outcome, RunOptions, ValidationSet};
+use crate::train::source::{BatchSource, DatasetSource, ProceduralSource};
+use crate::train::state::load_state;
+use crate::train::trainer::Trainer;
+use crate::train::validation::{aloe_set, procedural_set, VALIDATION_SEED};
+use crate::train::TrainError;
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+/// Options of `dmio train`. With `--resume DIR` the run's own settings (kept in its checkpoint)
+/// are used and the settings options may not be given.
+#[derive(Args, Debug)]
+pub struct TrainCliArgs {
+    /// Network preset: igev, dmio or tiny.
+    #[arg(long)]
+    pub preset: Option<String>,
+    /// Training data: procedural, sceneflow, kitti or middlebury.
+    #[arg(long)]
+    pub data: Option<String>,
+    /// Root folder of the dataset (official layout, spec §18.2).
+    #[arg(long)]
+    pub root: Option<PathBuf>,
+    /// Total optimiser steps of the run (fixes the one-cycle schedule).
+    #[arg(long)]
+    pub steps: Option<u64>,
+    #[arg(long)]
+    pub batch: Option<usize>,
+    /// Training crop: height and width, multiples of 32.
+    #[arg(long, num_args = 2, value_names = ["H", "W"])]
+    pub crop: Option<Vec<usize>>,
+    /// Update iterations per training forward.
+    #[arg(long)]
+    pub iters: Option<usize>,
+    /// Maximum learning rate.
+    #[arg(long)]
+    pub lr: Option<f64>,
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Output folder (created; must not hold a run already).
+    #[arg(long, required_unless_present = "resume")]
+    pub out: Option<PathBuf>,
+    /// Continue the run in this folder from its last checkpoint.
+    #[arg(long, conflicts_with = "out")]
+    pub resume: Option<PathBuf>,
+    /// Steps between checkpoints.
+    #[arg(long, default_value_t = 50)]
+    pub checkpoint_every: u64,
+    /// Steps between validations (0: none).
+    #[arg(long, default_value_t = 100)]
+    pub validate_every: u64,
+    /// Procedural validation scenes.
+    #[arg(long, default_value_t = 8)]
+    pub validate_scenes: usize,
+    /// Update iterations at validation.
+    #[arg(long, default_value_t = 8)]
+    pub validate_iters: usize,
+    /// Stop (with a checkpoint) once this many steps are done: one stretch of a longer run.
+    #[arg(long)]
+    pub stop_at: Option<u64>,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+impl TrainCliArgs {
+    /// The settings of a new run: the defaults of [`TrainArgs::new`] overridden by the options.
+    fn settings(&self) -> Result<TrainArgs, CliError> {
+        let mut a = TrainArgs::new(self.preset.as_deref().unwrap_or("tiny"));
+        a.data = match (self.data.as_deref().unwrap_or("procedural"), &self.root) {
+            ("procedural", None) => DataSpec::Procedural,
+            ("procedural", Some(_)) => {
+                return Err(CliError::input(
+                    "--root is for a dataset, not --data procedural",
+                ))
+            }
+            (name, Some(root)) => DataSpec::Dataset {
+                name: name.to_string(),
+                root: root.clone(),
+            },
+            (name, None) => return Err(CliError::input(format!("--data {name} needs --root DIR"))),
+        };
+        a.steps = self.steps.unwrap_or(a.steps);
+        a.batch = self.batch.unwrap_or(a.batch);
+        if let Some(c) = &self.crop {
+            a.crop = (c[0], c[1]);
+        }
+        a.iters = self.iters.unwrap_or(a.iters);
+        a.lr = self.lr.unwrap_or(a.lr);
+        a.seed = self.seed.unwrap_or(a.seed);
+        if a.seed == VALIDATION_SEED {
+            return Err(CliError::input(format!(
+                "--seed {VALIDATION_SEED} is the validation scenes' seed"
+            )));
+        }
+        a.validate().map_err(CliError::input)?;
+        Ok(a)
+    }
+
+    /// An error if a settings option is given together with `--resume`.
+    fn check_no_settings(&self) -> Result<(), CliError> {
+        let given = [
+            ("--preset", self.preset.is_some()),
+            ("--data", self.data.is_some()),
+            ("--root", self.root.is_some()),
+            ("--steps", self.steps.is_some()),
+            ("--batch", self.batch.is_some()),
+            ("--crop", self.crop.is_some()),
+            ("--iters", self.iters.is_some()),
+            ("--lr", self.lr.is_some()),
+            ("--seed", self.seed.is_some()),
+        ];
+        match given.iter().find(|(_, g)| *g) {
+            Some((name, _)) => Err(CliError::input(format!(
+                "{name}: a resumed run keeps the settings of its checkpoint"
+            ))),
+            None => Ok(()),
+        }
+    }
+}
+
+fn train_error(e: TrainError) -> CliError {
+    match e {
+        TrainError::Settings(m) | TrainError::Data(m) => CliError::Input(m),
+        other => CliError::Failed(other.to_string()),
+    }
+}
+
+/// The scenes of training and validation at the run's crop size, with the bundled photographs.
+fn scene_generator(crop: (usize, usize)) -> Result<SceneGenerator, CliError> {
+    let photos = Photos::bundled().map_err(|e| CliError::Failed(e.to_string()))?;
+    let params = SceneParams {
+        height: crop.0,
+        width: crop.1,
+        ..SceneParams::default()
+    };
+    SceneGenerator::new(params, photos).map_err(|e| CliError::input(e.to_string()))
+}
+
+/// The Aloe folder: `assets/aloe` below the current folder, else in this source tree.
+fn aloe_dir() -> Option<PathBuf> {
+    [
+        PathBuf::from("assets/aloe"),
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/aloe"),
+    ]
+    .into_iter()
+    .find(|d| d.join("aloeGT.png").exists())
+}
+
+/// Runs `dmio train`.
+pub fn run(args: &TrainCliArgs) -> Result<(), CliError> {
+    let (mut trainer, out) = match &args.resume {
+        Some(dir) => {
+            args.check_no_settings()?;
+            let state = dir.join("state.safetensors");
+            if !state.exists() {
+                return Err(CliError::input(format!(
+                    "{}: no checkpoint to resume",
+                    state.display()
+                )));
+            }
+            (load_state(&state).map_err(train_error)?, dir.clone())
+        }
+        None => {
+            let out = args
+                .out
+                .clone()
+                .expect("clap requires --out without --resume");
+            if out.join("state.safetensors").exists() {
+                return Err(CliError::input(format!(
+                    "{}: already holds a run; use --resume {0}",
+                    out.display()
+                )));
+            }
+            std::fs::create_dir_all(&out)
+                .map_err(|e| CliError::input(format!("{}: cannot create: {e}", out.display())))?;
+            (Trainer::new(args.settings()?).map_err(train_error)?, out)
+        }
+    };
+    let settings = trainer.args.clone();
+    let generator = scene_generator(settings.crop)?;
+    let source: Box<dyn BatchSource> = match &settings.data {
+        DataSpec::Procedural => Box::new(ProceduralSource {
+            generator: scene_generator(settings.crop)?,
+            seed: settings.seed,
+            batch: settings.batch,
+        }),
+        DataSpec::Dataset { name, root } => Box::new(
+            DatasetSource::open(name, root, settings.crop, settings.seed, settings.batch)
+                .map_err(train_error)?,
+        ),
+    };
+    let mut validation: Vec<ValidationSet> = Vec::new();
+    if args.validate_every > 0 {
+        validation.push(procedural_set(&generator, args.validate_scenes));
+        if let Some(dir) = aloe_dir() {
+            validation.push(aloe_set(&dir, 4).map_err(train_error)?);
+        }
+    }
+    let interrupt = Arc::new(AtomicBool::new(false));
+    let flag = interrupt.clone();
+    // A second handler cannot be installed in one process (tests call `run` more than once);
+    // the first one keeps working for the flag it was given, so that case is not an error.
+    let _ = ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst));
+    let options = RunOptions {
+        checkpoint_every: args.checkpoint_every,
+        validate_every: args.validate_every,
+        validate_iters: args.validate_iters,
+        stop_at: args.stop_at,
+    };
+    let bar = progress_bar(&trainer, args.quiet);
+    let outcome = run_loop(
+        &mut trainer,
+        source.as_ref(),
+        &validation,
+        &out,
+        &options,
+        &interrupt,
+        &mut |event| report(&bar, event),
+    );
+    bar.finish_and_clear();
+    let outcome = outcome.map_err(train_error)?;
+    let done = trainer.steps_done();
+    let what = match outcome {
+        Outcome::Finished => "finished",
+        Outcome::Paused => "paused (--stop-at)",
+        Outcome::Interrupted => "interrupted",
+    };
+    eprintln!(
+        "train: {what} after {done} of {} steps; checkpoint in {}",
+        settings.steps,
+        out.display()
+    );
+    Ok(())
+}
+
+fn progress_bar(trainer: &Trainer, quiet: bool) -> ProgressBar {
+    if quiet {
+        return ProgressBar::hidden();
+    }
+    let bar = ProgressBar::new(trainer.args.steps);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{bar:30} {pos}/{len} {msg} {per_sec} [{elapsed_precise} < {eta_precise}]",
+        )
+        .expect("a valid template"),
+    );
+    bar.set_position(trainer.steps_done());
+    bar
+}
+
+fn report(bar: &ProgressBar, event: Event) {
+    match event {
+        Event::Step(s, _) => {
+            bar.set_message(format!(
+                "loss {:.3} EPE {:.3} lr {:.2e}",
+                s.loss, s.epe, s.lr
+            ));
+            bar.set_position(s.step + 1);
+        }
+        Event::Validation(v) => bar.println(format!(
+            "step {:>6}  {:<12} EPE {:.3}  bad-2 {:.2} %",
+            v.step, v.set, v.epe, v.bad2
+        )),
+        Event::Checkpoint(_) => {}
+    }
+}

@@ -1,0 +1,352 @@
+//! `dmio eval` on one pair: the Aloe demo (a crop of the half-size pair, made here from the
+//! full-size files in `assets/aloe/`, with a `tiny` model from a fixed seed; the test checks
+//! plumbing, shapes and the printed metrics against metrics recomputed here) and a
+//! hand-computed metrics case.
+
+use dmio::dmio::config::Config;
+use dmio::dmio::model::Dmio;
+use dmio::eval::{Counts, Metrics};
+use dmio::io::{read_disparity, GtFormat};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn aloe(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("assets/aloe")
+        .join(name)
+}
+
+/// The `w × h` window at `(x0, y0)` of the half-size version of an 8-bit RGB image: each pixel
+/// the 2×2 box mean `(a + b + c + d + 2) / 4` of the full-size block.
+fn half_crop_rgb(full: &image::RgbImage, x0: u32, y0: u32, w: u32, h: u32) -> image::RgbImage {
+    image::RgbImage::from_fn(w, h, |x, y| {
+        let at = |dx: u32, dy: u32| full.get_pixel(2 * (x0 + x) + dx, 2 * (y0 + y) + dy).0;
+        let mut out = [0u8; 3];
+        for (c, v) in out.iter_mut().enumerate() {
+            let sum: u32 = [at(0, 0), at(1, 0), at(0, 1), at(1, 1)]
+                .iter()
+                .map(|p| p[c] as u32)
+                .sum();
+            *v = ((sum + 2) / 4) as u8;
+        }
+        image::Rgb(out)
+    })
+}
+
+/// The same window of the half-size ground truth, from the full-size 8-bit GT (value =
+/// disparity, 0 = unknown): the 2×2 block's mean, halved, as a KITTI sample
+/// `256 · Σ/4 / 2 = 32 · Σ` (exact); 0 (unknown) if any of the four is unknown.
+fn half_crop_gt(
+    full: &image::GrayImage,
+    x0: u32,
+    y0: u32,
+    w: u32,
+    h: u32,
+) -> image::ImageBuffer<image::Luma<u16>, Vec<u16>> {
+    image::ImageBuffer::from_fn(w, h, |x, y| {
+        let at =
+            |dx: u32, dy: u32| full.get_pixel(2 * (x0 + x) + dx, 2 * (y0 + y) + dy).0[0] as u16;
+        let v = [at(0, 0), at(1, 0), at(0, 1), at(1, 1)];
+        image::Luma([if v.iter().all(|&d| d > 0) {
+            32 * v.iter().sum::<u16>()
+        } else {
+            0
+        }])
+    })
+}
+
+/// Writes the half-size Aloe window `(x0, y0, w, h)` as `l.png`, `r.png` and `gt.png` (KITTI
+/// 16-bit) into `dir`.
+fn write_half_crop(dir: &Path, x0: u32, y0: u32, w: u32, h: u32) {
+    for (src, dst) in [("aloeL.jpg", "l.png"), ("aloeR.jpg", "r.png")] {
+        let full = image::open(aloe(src)).unwrap().to_rgb8();
+        assert_eq!(full.dimensions(), (1282, 1110), "{src}");
+        half_crop_rgb(&full, x0, y0, w, h)
+            .save(dir.join(dst))
+            .unwrap();
+    }
+    let gt = image::open(aloe("aloeGT.png")).unwrap().to_luma8();
+    half_crop_gt(&gt, x0, y0, w, h)
+        .save(dir.join("gt.png"))
+        .unwrap();
+}
+
+// ---- a hand-computed case ----------------------------------------------------------------
+
+/// A 3×4 example; `e = |pred − gt|` over the valid pixels (gt > 0):
+///
+/// ```text
+/// gt    10   20   30   0        pred  10.5  22.5  30    7
+///       40   50   60   80             45    50.8  60.2  84
+///       100  120  0    150            96.5  120   99    158
+/// ```
+/// valid: 10 pixels (gt = 0 at (0,3) and (2,2) excluded).
+/// e: 0.5, 2.5, 0, 5, 0.8, 0.2, 4, 3.5, 0, 8.
+/// Σe = 24.5 → EPE = 2.45. e > 1: 2.5, 5, 4, 3.5, 8 → 5/10 = 50 %. e > 2: the same five
+/// → 50 %. e > 3: 5, 4, 3.5, 8 → 40 %. D1 (e > 3 and e > 5 % of gt): 5 > 2 ✓ (gt 40),
+/// 4 > 4 ✗ (gt 80: exactly 5 %, not more), 3.5 > 5 ✗ (gt 100), 8 > 7.5 ✓ (gt 150) → 20 %.
+fn hand_case() -> (Vec<f32>, Vec<f32>) {
+    let gt = [10., 20., 30., 0., 40., 50., 60., 80., 100., 120., 0., 150.];
+    let pred = [
+        10.5, 22.5, 30., 7., 45., 50.8, 60.2, 84., 96.5, 120., 99., 158.,
+    ];
+    (pred.to_vec(), gt.to_vec())
+}
+
+#[test]
+fn metrics_of_the_hand_computed_3x4_case() {
+    let (pred, gt) = hand_case();
+    let valid: Vec<bool> = gt.iter().map(|&g| g > 0.0).collect();
+    let m: Metrics = Counts::of(&pred, &gt, &valid).metrics();
+    assert_eq!(m.pixels, 10);
+    let close = |a: f64, b: f64| (a - b).abs() < 1e-5;
+    assert!(close(m.epe, 2.45), "EPE {}", m.epe);
+    assert!(
+        close(m.bad[0], 50.0) && close(m.bad[1], 50.0) && close(m.bad[2], 40.0),
+        "{m:?}"
+    );
+    assert!(close(m.d1, 20.0), "D1 {}", m.d1);
+}
+
+#[test]
+fn eval_prints_the_hand_computed_metrics() {
+    // The network's output is not ours to choose; the GT is: eval against "GT = prediction −
+    // the hand case's signed errors" on a 32×32 pair (rows 0..3, cols 0..4; NaN = invalid
+    // elsewhere) gives the hand case's errors e, hence its EPE and bad-τ. D1 also depends on the
+    // GT's magnitude: here every GT value is below 60 (checked), so 5 % of it is below 3 px and
+    // D1 equals bad-3 (40 %).
+    let dir = tempfile::tempdir().unwrap();
+    let ckpt = dir.path().join("tiny.safetensors");
+    let net = Dmio::<f32>::new(Config::tiny(), 11);
+    net.save(&ckpt).unwrap();
+    let (l, r) = (dir.path().join("l.png"), dir.path().join("r.png"));
+    write_half_crop(dir.path(), 400, 300, 32, 32);
+    let pred_path = dir.path().join("pred.pfm");
+    let out = run(&[
+        "infer",
+        "--left",
+        s(&l),
+        "--right",
+        s(&r),
+        "--weights",
+        s(&ckpt),
+        "--out",
+        s(&pred_path),
+        "--quiet",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let pred = read_pfm_by_hand(&pred_path);
+    let (hp, hg) = hand_case();
+    // GT = pred − (hand pred − hand gt) where the hand GT is valid, NaN elsewhere.
+    let mut gt = vec![f32::NAN; 32 * 32];
+    for y in 0..3 {
+        for x in 0..4 {
+            let k = y * 4 + x;
+            if hg[k] > 0.0 {
+                let i = y * 32 + x;
+                gt[i] = pred[i] - (hp[k] - hg[k]);
+                assert!(gt[i].abs() < 60.0, "precondition: GT {} < 60", gt[i]);
+            }
+        }
+    }
+    let gt_path = dir.path().join("gt.pfm");
+    write_pfm_by_hand(&gt_path, 32, 32, &gt);
+    let out = run(&[
+        "eval",
+        "--left",
+        s(&l),
+        "--right",
+        s(&r),
+        "--gt",
+        s(&gt_path),
+        "--weights",
+        s(&ckpt),
+        "--quiet",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let json = last_json(&out.stdout);
+    assert_eq!(json["valid_pixels"], 10);
+    // Tolerance: the GT is pred − e in f32, so e comes back with f32 rounding (~1e-5).
+    for (key, want) in [
+        ("epe", 2.45),
+        ("bad1", 50.0),
+        ("bad2", 50.0),
+        ("bad3", 40.0),
+        ("d1", 40.0),
+    ] {
+        let got = json[key].as_f64().unwrap();
+        assert!((got - want).abs() < 1e-3, "{key}: {got} vs {want}");
+    }
+}
+
+// ---- the Aloe demo -----------------------------------------------------------------------
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+fn run(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_dmio"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+/// The last stdout line, parsed as JSON.
+fn last_json(stdout: &[u8]) -> serde_json::Value {
+    let text = String::from_utf8_lossy(stdout);
+    let line = text.lines().last().expect("output");
+    serde_json::from_str(line).unwrap_or_else(|e| panic!("{e}: {line:?}"))
+}
+
+/// A PFM read by the test's own minimal parser (`Pf`, little-endian, bottom-to-top rows).
+fn read_pfm_by_hand(path: &Path) -> Vec<f32> {
+    let bytes = std::fs::read(path).unwrap();
+    let mut lines = 0;
+    let start = bytes
+        .iter()
+        .position(|&b| {
+            lines += (b == b'\n') as usize;
+            lines == 3
+        })
+        .unwrap()
+        + 1;
+    let header = String::from_utf8_lossy(&bytes[..start]).to_string();
+    let tok: Vec<&str> = header.split_whitespace().collect();
+    assert_eq!(tok[0], "Pf");
+    assert!(tok[3].parse::<f64>().unwrap() < 0.0, "little-endian");
+    let (w, h): (usize, usize) = (tok[1].parse().unwrap(), tok[2].parse().unwrap());
+    let vals: Vec<f32> = bytes[start..]
+        .chunks(4)
+        .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
+        .collect();
+    assert_eq!(vals.len(), w * h);
+    (0..h)
+        .rev()
+        .flat_map(|y| vals[y * w..(y + 1) * w].to_vec())
+        .collect()
+}
+
+fn write_pfm_by_hand(path: &Path, w: usize, h: usize, v: &[f32]) {
+    let mut bytes = format!("Pf\n{w} {h}\n-1.0\n").into_bytes();
+    for y in (0..h).rev() {
+        for x in 0..w {
+            bytes.extend(v[y * w + x].to_le_bytes());
+        }
+    }
+    std::fs::write(path, bytes).unwrap();
+}
+
+#[test]
+fn aloe_demo_on_a_half_size_crop() {
+    // A 96×64 crop at (300, 240) of the half-size pair (GT halved: see `half_crop_gt`), tiny model,
+    // seed 5, N = 4.
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n);
+    let (x0, y0, w, h) = (300u32, 240u32, 96u32, 64u32);
+    write_half_crop(dir.path(), x0, y0, w, h);
+    let ckpt = p("tiny.safetensors");
+    Dmio::<f32>::new(Config::tiny(), 5).save(&ckpt).unwrap();
+    let out = run(&[
+        "eval",
+        "--left",
+        s(&p("l.png")),
+        "--right",
+        s(&p("r.png")),
+        "--gt",
+        s(&p("gt.png")),
+        "--weights",
+        s(&ckpt),
+        "--iters",
+        "4",
+        "--out",
+        s(&p("d.pfm")),
+        "--png16",
+        s(&p("d16.png")),
+        "--color",
+        s(&p("dc.png")),
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("peak memory") && stderr.contains(" MiB"),
+        "{stderr}"
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout).to_string();
+    assert!(
+        stdout.contains("EPE (px)") && stdout.contains("D1 %"),
+        "{stdout}"
+    );
+    let json = last_json(&out.stdout);
+    assert_eq!(json["gt_format"], "kitti16");
+    assert_eq!(json["iters"], 4);
+
+    // Shapes of every output.
+    let pred = read_pfm_by_hand(&p("d.pfm"));
+    assert_eq!(pred.len(), (w * h) as usize);
+    let png16 = image::open(p("d16.png")).unwrap();
+    assert_eq!((png16.width(), png16.height()), (w, h));
+    let kitti = png16.as_luma16().expect("16-bit gray").as_raw().clone();
+    for (d, k) in pred.iter().zip(&kitti) {
+        let want = if *d > 0.0 {
+            (d * 256.0).round().clamp(1.0, 65535.0) as u16
+        } else {
+            0
+        };
+        assert_eq!(*k, want, "KITTI sample of {d}");
+    }
+    let color = image::open(p("dc.png")).unwrap();
+    assert_eq!(
+        (color.width(), color.height(), color.color()),
+        (w, h, image::ColorType::Rgb8)
+    );
+
+    // The metrics again, computed here from the written PFM and the crop of the GT.
+    let gt_img = image::open(p("gt.png")).unwrap();
+    let gt: Vec<f64> = gt_img
+        .as_luma16()
+        .unwrap()
+        .as_raw()
+        .iter()
+        .map(|&v| v as f64 / 256.0)
+        .collect();
+    let (mut n, mut sum, mut over, mut d1) = (0usize, 0f64, [0usize; 3], 0usize);
+    for (pd, g) in pred.iter().zip(&gt) {
+        if *g > 0.0 {
+            let e = (*pd as f64 - g).abs();
+            n += 1;
+            sum += e;
+            for (k, t) in [1.0, 2.0, 3.0].iter().enumerate() {
+                over[k] += (e > *t) as usize;
+            }
+            d1 += (e > 3.0 && e > 0.05 * g) as usize;
+        }
+    }
+    assert!(n > 0);
+    assert_eq!(json["valid_pixels"].as_u64().unwrap() as usize, n);
+    let pct = |k: usize| 100.0 * k as f64 / n as f64;
+    for (key, want) in [
+        ("epe", sum / n as f64),
+        ("bad1", pct(over[0])),
+        ("bad2", pct(over[1])),
+        ("bad3", pct(over[2])),
+        ("d1", pct(d1)),
+    ] {
+        let got = json[key].as_f64().unwrap();
+        assert!(
+            (got - want).abs() <= 1e-9 * want.abs().max(1.0),
+            "{key}: printed {got}, recomputed {want}"
+        );
+    }
+    // The library's reader agrees with the test's on the GT crop.
+    let lib = read_disparity(&p("gt.png"), GtFormat::Kitti16).unwrap();
+    assert_eq!(lib.disp.shape(), &[1, 1, h as usize, w as usize]);
+}

@@ -1,0 +1,282 @@
+//! `dmio infer`: the staged pipeline behind the progress bar computes exactly `Dmio::infer`
+//! (bit for bit, for the DMIO bridge rule with and without re-projection and hide-free, and for
+//! IGEV's residual rule, on sizes that need padding); the binary writes the PFM, KITTI PNG and
+//! colour PNG of that prediction, accepts gray and 16-bit inputs and bare state_dicts (with
+//! `--preset`, `module.` prefix), and applies `--iters` and `--max-disp`.
+
+use dmio::cli::pipeline::{infer_staged, Stage};
+use dmio::dmio::config::{Config, TrainingMode, UpdateRule};
+use dmio::dmio::model::Dmio;
+use dmio::layers::Module;
+use dmio::tensor::io::write_safetensors;
+use dmio::tensor::random::{rng, uniform};
+use dmio::tensor::Tensor;
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn bits(t: &Tensor<f32>) -> Vec<u32> {
+    t.data().iter().map(|v| v.to_bits()).collect()
+}
+
+fn pair(h: usize, w: usize, seed: u64) -> (Tensor<f32>, Tensor<f32>) {
+    let mut r = rng(seed);
+    (
+        uniform(&[1, 3, h, w], 0.0, 255.0, &mut r),
+        uniform(&[1, 3, h, w], 0.0, 255.0, &mut r),
+    )
+}
+
+/// The IGEV switches at the tiny widths.
+fn igev_tiny() -> Config {
+    Config {
+        preset: "igev".into(),
+        channel_attention: false,
+        smish: false,
+        time_encoder: false,
+        agent_attention: false,
+        update: UpdateRule::Residual,
+        training: TrainingMode::SelfFed,
+        ..Config::tiny()
+    }
+}
+
+#[test]
+fn staged_inference_equals_dmio_infer_bit_for_bit() {
+    let variants = [
+        ("tiny", Config::tiny()),
+        (
+            "tiny reproject + hide_free",
+            Config {
+                reproject: true,
+                hide_free: true,
+                ..Config::tiny()
+            },
+        ),
+        ("igev switches, tiny widths", igev_tiny()),
+    ];
+    // 40×70 needs padding on every side (to 64×96: top 12, bottom 12, left 13, right 13).
+    let (l, r) = pair(40, 70, 3);
+    for (name, config) in variants {
+        config.validate().unwrap();
+        let net = Dmio::<f32>::new(config, 7);
+        net.set_training(false);
+        let want = net.infer(&l, &r, 3);
+        let mut stages = Vec::new();
+        let got = infer_staged(&net, &l, &r, 3, &mut |s, done| stages.push((s, done)));
+        assert_eq!(got.shape(), &[1, 1, 40, 70], "{name}");
+        assert_eq!(
+            bits(&got),
+            bits(&want),
+            "{name}: the staged pipeline differs from Dmio::infer"
+        );
+        let mut expected = vec![(Stage::Encode, false), (Stage::Encode, true)];
+        for k in 1..=3 {
+            expected.extend([
+                (Stage::Iteration(k, 3), false),
+                (Stage::Iteration(k, 3), true),
+            ]);
+        }
+        expected.extend([(Stage::Upsample, false), (Stage::Upsample, true)]);
+        assert_eq!(stages, expected, "{name}");
+        assert_eq!(Stage::count(3), 5);
+    }
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+fn dmio(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_dmio"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn ok(out: &Output) -> String {
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        out.status.success(),
+        "exit {:?}: {stderr}",
+        out.status.code()
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+/// An 8-bit RGB PNG of the `[1, 3, H, W]` tensor (values already integers in 0..255).
+fn save_rgb(t: &Tensor<f32>, path: &Path) {
+    let [_, _, h, w] = t.shape().try_into().unwrap();
+    let img = image::RgbImage::from_fn(w as u32, h as u32, |x, y| {
+        let at = |c: usize| t.data()[(c * h + y as usize) * w + x as usize] as u8;
+        image::Rgb([at(0), at(1), at(2)])
+    });
+    img.save(path).unwrap();
+}
+
+/// A pair with integer pixel values (so that PNG storage is exact).
+fn integer_pair(h: usize, w: usize, seed: u64) -> (Tensor<f32>, Tensor<f32>) {
+    let (l, r) = pair(h, w, seed);
+    (l.map(|v| v.floor()), r.map(|v| v.floor()))
+}
+
+/// Our PFM reader's view of a written file (the format itself is tested in io_formats).
+fn read_pfm(path: &Path) -> Tensor<f32> {
+    dmio::io::read_pfm(path).unwrap()
+}
+
+#[test]
+fn binary_writes_the_prediction_in_every_format() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n);
+    let (l, r) = integer_pair(64, 96, 21);
+    save_rgb(&l, &p("l.png"));
+    save_rgb(&r, &p("r.png"));
+    let net = Dmio::<f32>::new(Config::tiny(), 4);
+    net.save(p("w.safetensors")).unwrap();
+    net.set_training(false);
+    let want = net.infer(&l, &r, 2);
+
+    let stdout = ok(&dmio(&[
+        "infer",
+        "--left",
+        s(&p("l.png")),
+        "--right",
+        s(&p("r.png")),
+        "--weights",
+        s(&p("w.safetensors")),
+        "--iters",
+        "2",
+        "--out",
+        s(&p("d.pfm")),
+        "--png16",
+        s(&p("d.png")),
+        "--color",
+        s(&p("c.png")),
+        "--quiet",
+    ]));
+    // PFM: the exact f32 values.
+    let got = read_pfm(&p("d.pfm"));
+    assert_eq!(got.shape(), &[1, 1, 64, 96]);
+    assert_eq!(bits(&got), bits(&want));
+    // KITTI: round(256·d), 0 for d ≤ 0.
+    let k = image::open(p("d.png")).unwrap();
+    let k = k.as_luma16().expect("16-bit gray");
+    assert_eq!(k.dimensions(), (96, 64));
+    for (v, d) in k.as_raw().iter().zip(want.data()) {
+        let e = if *d > 0.0 {
+            (f64::from(*d) * 256.0).round().clamp(1.0, 65535.0) as u16
+        } else {
+            0
+        };
+        assert_eq!(*v, e);
+    }
+    // Colour: RGB of the same size; the printed range is the prediction's min and max.
+    let c = image::open(p("c.png")).unwrap();
+    assert_eq!(
+        (c.width(), c.height(), c.color()),
+        (96, 64, image::ColorType::Rgb8)
+    );
+    let lo = want.data().iter().copied().fold(f32::INFINITY, f32::min);
+    let hi = want
+        .data()
+        .iter()
+        .copied()
+        .fold(f32::NEG_INFINITY, f32::max);
+    let range = format!("{lo:.2} px dark blue … {hi:.2} px dark red");
+    assert!(stdout.contains(&range), "{stdout:?} lacks {range:?}");
+    // No temporary files are left beside the outputs.
+    let mut names: Vec<String> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    assert_eq!(
+        names,
+        ["c.png", "d.pfm", "d.png", "l.png", "r.png", "w.safetensors"]
+    );
+}
+
+#[test]
+fn gray_and_16_bit_inputs_bare_state_dicts_and_overrides() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n);
+    let (l, r) = integer_pair(64, 64, 8);
+    // Gray: the first channel, replicated to three by the reader.
+    let gray = |t: &Tensor<f32>| Tensor::from_fn(&[1, 3, 64, 64], |i| t.data()[i % 4096]);
+    let (lg, rg) = (gray(&l), gray(&r));
+    for (t, name) in [(&lg, "l8.png"), (&rg, "r8.png")] {
+        image::GrayImage::from_fn(64, 64, |x, y| {
+            image::Luma([t.data()[(y * 64 + x) as usize] as u8])
+        })
+        .save(p(name))
+        .unwrap();
+        // 16-bit gray with v·257 reads back as exactly v (65535 ↔ 255).
+        let name16 = name.replace('8', "16");
+        image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_fn(64, 64, |x, y| {
+            image::Luma([t.data()[(y * 64 + x) as usize] as u16 * 257])
+        })
+        .save(p(&name16))
+        .unwrap();
+    }
+    let net = Dmio::<f32>::new(Config::tiny(), 9);
+    net.set_training(false);
+    let want = net.infer(&lg, &rg, 1);
+    // A bare state_dict (no config) with a DataParallel `module.` prefix.
+    let state = net.state_dict();
+    let named: Vec<(String, &Tensor<f32>)> = state
+        .iter()
+        .map(|(k, v)| (format!("module.{k}"), v))
+        .collect();
+    let refs: Vec<(&str, &Tensor<f32>)> = named.iter().map(|(k, v)| (k.as_str(), *v)).collect();
+    write_safetensors(p("bare.safetensors"), &refs, &BTreeMap::new()).unwrap();
+    for (left, right) in [("l8.png", "r8.png"), ("l16.png", "r16.png")] {
+        ok(&dmio(&[
+            "infer",
+            "--left",
+            s(&p(left)),
+            "--right",
+            s(&p(right)),
+            "--weights",
+            s(&p("bare.safetensors")),
+            "--preset",
+            "tiny",
+            "--iters",
+            "1",
+            "--out",
+            s(&p("d.pfm")),
+        ]));
+        assert_eq!(bits(&read_pfm(&p("d.pfm"))), bits(&want), "{left}");
+    }
+    // --max-disp 128: the same weights with a 32-level cost volume (tiny has 96, 24 levels).
+    let wide = Dmio::<f32>::new(
+        Config {
+            max_disp: 128,
+            ..Config::tiny()
+        },
+        0,
+    );
+    dmio::layers::checkpoint::load_checkpoint(p("bare.safetensors"), &wide).unwrap();
+    wide.set_training(false);
+    let want_wide = wide.infer(&lg, &rg, 1);
+    ok(&dmio(&[
+        "infer",
+        "--left",
+        s(&p("l8.png")),
+        "--right",
+        s(&p("r8.png")),
+        "--weights",
+        s(&p("bare.safetensors")),
+        "--preset",
+        "tiny",
+        "--iters",
+        "1",
+        "--max-disp",
+        "128",
+        "--out",
+        s(&p("d.pfm")),
+    ]));
+    let got = read_pfm(&p("d.pfm"));
+    assert_eq!(bits(&got), bits(&want_wide));
+    assert_ne!(bits(&got), bits(&want), "--max-disp changed nothing");
+}

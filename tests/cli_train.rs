@@ -1,0 +1,134 @@
+//! `dmio train` from the command line (issue 7, items 3–4): a run paused and resumed, and a run
+//! killed with SIGKILL mid-way and resumed, end with the bytes of the uninterrupted run's weights;
+//! misuse of `--resume` and `--out` is refused with exit code 2.
+
+use std::path::Path;
+use std::process::{Command, Output};
+use std::time::{Duration, Instant};
+
+const SETTINGS: &[&str] = &[
+    "--preset", "tiny", "--steps", "6", "--batch", "1", "--crop", "32", "64", "--iters", "2",
+    "--seed", "3",
+];
+
+fn dmio() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_dmio"));
+    c.arg("train")
+        .arg("--quiet")
+        .arg("--validate-every")
+        .arg("0");
+    c
+}
+
+fn ok(out: Output) -> Output {
+    assert!(
+        out.status.success(),
+        "dmio train failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+fn weights(dir: &Path) -> Vec<u8> {
+    std::fs::read(dir.join("model.safetensors")).unwrap()
+}
+
+fn fresh(dir: &Path, extra: &[&str]) -> Output {
+    dmio()
+        .args(SETTINGS)
+        .arg("--out")
+        .arg(dir)
+        .args(extra)
+        .output()
+        .unwrap()
+}
+
+fn resume(dir: &Path) -> Output {
+    dmio().arg("--resume").arg(dir).output().unwrap()
+}
+
+#[test]
+fn paused_and_killed_runs_resume_to_the_same_weights() {
+    let root = tempfile::tempdir().unwrap();
+    let straight = root.path().join("straight");
+    ok(fresh(&straight, &["--checkpoint-every", "3"]));
+
+    let paused = root.path().join("paused");
+    ok(fresh(&paused, &["--stop-at", "2"]));
+    ok(resume(&paused));
+    assert!(weights(&straight) == weights(&paused), "2 + resume differs");
+
+    // A checkpoint after every step; the run is killed once two steps are checkpointed.
+    let killed = root.path().join("killed");
+    let mut child = dmio()
+        .args(SETTINGS)
+        .arg("--out")
+        .arg(&killed)
+        .args(["--checkpoint-every", "1"])
+        .spawn()
+        .unwrap();
+    let started = Instant::now();
+    let rows = |dir: &Path| {
+        std::fs::read_to_string(dir.join("train.csv"))
+            .map(|t| t.lines().count().saturating_sub(1))
+            .unwrap_or(0)
+    };
+    while rows(&killed) < 2 && started.elapsed() < Duration::from_secs(120) {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.kill().unwrap(); // SIGKILL on Unix
+    let status = child.wait().unwrap();
+    assert!(rows(&killed) >= 2, "the run did not get going");
+    if !status.success() {
+        ok(resume(&killed));
+    }
+    assert!(
+        weights(&straight) == weights(&killed),
+        "kill + resume differs"
+    );
+    let curve = std::fs::read_to_string(killed.join("train.csv")).unwrap();
+    let steps: Vec<&str> = curve
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').next().unwrap())
+        .collect();
+    assert_eq!(
+        steps,
+        ["0", "1", "2", "3", "4", "5"],
+        "each step once in the curve"
+    );
+}
+
+#[test]
+fn misuse_of_resume_and_out_is_refused() {
+    let root = tempfile::tempdir().unwrap();
+    let dir = root.path().join("run");
+    ok(fresh(&dir, &["--stop-at", "1"]));
+
+    let again = fresh(&dir, &[]);
+    assert_eq!(again.status.code(), Some(2));
+    let msg = String::from_utf8_lossy(&again.stderr);
+    assert!(msg.contains("already holds a run"), "{msg}");
+
+    let mixed = dmio()
+        .arg("--resume")
+        .arg(&dir)
+        .args(["--steps", "9"])
+        .output()
+        .unwrap();
+    assert_eq!(mixed.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&mixed.stderr).contains("--steps"));
+
+    let nothing = resume(&root.path().join("absent"));
+    assert_eq!(nothing.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&nothing.stderr).contains("no checkpoint to resume"));
+
+    let bad_crop = dmio()
+        .arg("--out")
+        .arg(root.path().join("b"))
+        .args(["--crop", "30", "64"])
+        .output()
+        .unwrap();
+    assert_eq!(bad_crop.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&bad_crop.stderr).contains("multiples of 32"));
+}
