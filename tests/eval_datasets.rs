@@ -574,3 +574,59 @@ fn dmio_eval_dataset_matches_metrics_recomputed_here() {
         );
     }
 }
+
+// ---- training loader -----------------------------------------------------------------------
+
+/// The training loader (issue 7, item 2) on the trees above: SceneFlow's TRAIN split (dense
+/// augmentor) and KITTI 2012 + 2015 in one root (sparse augmentor) give batches of the crop size
+/// whose pixels and ground truth come from the files; a step's batch is the same every time it
+/// is asked for and with 1 or 2 threads, and steps differ.
+#[test]
+fn training_batches_come_from_the_dataset_trees_reproducibly() {
+    use dmio::train::source::{BatchSource, DatasetSource};
+    for (name, trees) in [
+        ("sceneflow", vec![Dataset::SceneFlow]),
+        ("kitti", vec![Dataset::Kitti2012, Dataset::Kitti2015]),
+    ] {
+        let dir = tempfile::tempdir().unwrap();
+        for d in &trees {
+            build(*d, dir.path());
+        }
+        let source = DatasetSource::open(name, dir.path(), (32, 32), 5, 3).unwrap();
+        let expected_pairs = if name == "sceneflow" { 3 } else { 4 };
+        assert_eq!(source.samples.len(), expected_pairs, "{name}");
+        let in_pool = |n: usize, f: &(dyn Fn() -> dmio::train::source::Batch + Sync)| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(n)
+                .build()
+                .unwrap()
+                .install(f)
+        };
+        let one = in_pool(1, &|| source.batch(1).unwrap());
+        let two = in_pool(2, &|| source.batch(1).unwrap());
+        assert!(one == two, "{name}: batch depends on the thread count");
+        assert!(one == source.batch(1).unwrap(), "{name}: not reproducible");
+        assert!(
+            one != source.batch(2).unwrap(),
+            "{name}: steps 1 and 2 are equal"
+        );
+        assert_eq!(one.left.shape(), &[3, 3, 32, 32]);
+        assert_eq!(one.disparity.shape(), &[3, 1, 32, 32]);
+        let valid = one.valid.data().iter().filter(|v| **v > 0.5).count();
+        assert!(valid > 0, "{name}: no valid ground truth in the batch");
+        assert!(one.left.data().iter().all(|v| (0.0..=255.0).contains(v)));
+    }
+}
+
+/// Neither KITTI tree under the root: the error names the folder.
+#[test]
+fn a_kitti_root_without_either_tree_is_an_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let err = dmio::train::source::DatasetSource::open("kitti", dir.path(), (32, 32), 0, 1)
+        .err()
+        .expect("an empty root is an error");
+    assert!(
+        err.to_string().contains(&dir.path().display().to_string()),
+        "{err}"
+    );
+}

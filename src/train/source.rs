@@ -60,8 +60,8 @@ pub struct DatasetSource {
 }
 
 impl DatasetSource {
-    /// The training pairs of `name` (`sceneflow`, `kitti` = KITTI 2012 + 2015, `middlebury`) under
-    /// `root`, augmented to `crop`.
+    /// The training pairs of `name` under `root`, augmented to `crop`: `sceneflow` (the `TRAIN`
+    /// split), `kitti` (the KITTI 2012 and/or 2015 training pairs), `middlebury` (`trainingH`).
     pub fn open(
         name: &str,
         root: &std::path::Path,
@@ -78,8 +78,20 @@ impl DatasetSource {
                 Augmentor::Dense(DenseAugmentor::new(crop)),
             ),
             "kitti" => {
-                let mut s = list(Dataset::Kitti2012, "training")?;
-                s.extend(list(Dataset::Kitti2015, "training")?);
+                // KITTI 2012 and 2015 under one root (`training/colored_0`, `training/image_2`):
+                // whichever is there; an error only if neither is.
+                let (k12, k15) = (
+                    list(Dataset::Kitti2012, "training"),
+                    list(Dataset::Kitti2015, "training"),
+                );
+                let s = match (k12, k15) {
+                    (Err(e), Err(_)) => return Err(e),
+                    (a, b) => a
+                        .unwrap_or_default()
+                        .into_iter()
+                        .chain(b.unwrap_or_default())
+                        .collect(),
+                };
                 (s, Augmentor::Sparse(SparseAugmentor::new(crop)))
             }
             "middlebury" => (
