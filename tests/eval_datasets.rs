@@ -615,6 +615,34 @@ fn training_batches_come_from_the_dataset_trees_reproducibly() {
         let valid = one.valid.data().iter().filter(|v| **v > 0.5).count();
         assert!(valid > 0, "{name}: no valid ground truth in the batch");
         assert!(one.left.data().iter().all(|v| (0.0..=255.0).contains(v)));
+        // Sparse KITTI carries the nearest-filled ground truth (spec §18.6): equal to the sparse
+        // values where those are valid, and valid everywhere in a sample with any valid pixel.
+        match (name, &one.filled) {
+            ("sceneflow", None) => {}
+            ("kitti", Some((filled, filled_valid))) => {
+                let it = one.disparity.data().iter().zip(one.valid.data());
+                for (i, (&d, &v)) in it.enumerate() {
+                    if v > 0.5 {
+                        assert_eq!(
+                            filled.data()[i],
+                            d,
+                            "kitti: filled differs at a valid pixel"
+                        );
+                    }
+                }
+                let hw = 32 * 32;
+                for b in 0..3 {
+                    let any = one.valid.data()[b * hw..(b + 1) * hw]
+                        .iter()
+                        .any(|v| *v > 0.5);
+                    let all = filled_valid.data()[b * hw..(b + 1) * hw]
+                        .iter()
+                        .all(|v| *v == 1.0);
+                    assert_eq!(any, all, "kitti: sample {b} filled validity");
+                }
+            }
+            (n, f) => panic!("{n}: filled ground truth {:?}", f.is_some()),
+        }
     }
 }
 

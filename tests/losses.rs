@@ -102,3 +102,31 @@ fn losses_are_deterministic_across_thread_counts() {
         smooth_l1_masked(&x[0], &gt, &mask)
     });
 }
+
+/// Spec §18.6: with sparse ground truth the init and sequence terms keep the sparse mask and only
+/// the SSIM term reads the filled map. Filled = sparse gives `total_loss` bit for bit; a filled
+/// map with other values at the invalid pixels changes the SSIM term alone.
+#[test]
+fn the_filled_ground_truth_reaches_only_the_ssim_term() {
+    use dmio::autograd::Var;
+    use dmio::dmio::loss::{total_loss, total_loss_filled};
+    let mut r = rng(4);
+    let shape = [2, 1, 16, 24];
+    let tape = Tape::<f64>::new();
+    let d0 = tape.leaf(uniform(&shape, 5.0, 30.0, &mut r));
+    let preds: Vec<Var<f64>> = (0..3)
+        .map(|_| tape.leaf(uniform(&shape, 5.0, 30.0, &mut r)))
+        .collect();
+    let gt = uniform::<f64>(&shape, 5.0, 30.0, &mut r);
+    let valid = Tensor::from_fn(&shape, |i| if i % 3 == 0 { 1.0 } else { 0.0 });
+    let plain = total_loss(&d0, &preds, &gt, &valid, 96);
+    let same = total_loss_filled(&d0, &preds, &gt, &valid, (&gt, &valid), 96);
+    assert_eq!(plain.total.value().item(), same.total.value().item());
+    let filled = Tensor::from_fn(&shape, |i| if i % 3 == 0 { gt.data()[i] } else { 17.0 });
+    let dense = Tensor::ones(&shape);
+    let other = total_loss_filled(&d0, &preds, &gt, &valid, (&filled, &dense), 96);
+    assert_eq!(plain.init.value().item(), other.init.value().item());
+    assert_eq!(plain.sequence.value().item(), other.sequence.value().item());
+    let (a, b) = (plain.ssim.value().item(), other.ssim.value().item());
+    assert!((a - b).abs() > 1e-3, "SSIM term did not change: {a} vs {b}");
+}

@@ -41,6 +41,7 @@ impl BatchSource for RandomDots {
             right,
             disparity: Tensor::full(&[b, 1, h, w], d as f32),
             valid: Tensor::ones(&[b, 1, h, w]),
+            filled: None,
         })
     }
 }

@@ -100,6 +100,10 @@ pub struct Batch {
     pub right: Tensor<f32>,
     pub disparity: Tensor<f32>,
     pub valid: Tensor<f32>,
+    /// For sparse ground truth: the nearest-neighbour filled disparity and its validity (spec
+    /// §18.6; a sample without any valid pixel has validity 0), `[B, 1, H, W]` each. `None` for
+    /// dense data.
+    pub filled: Option<(Tensor<f32>, Tensor<f32>)>,
 }
 
 impl Batch {
@@ -129,6 +133,7 @@ impl Batch {
             right: cat(&|s| &s.right, 3),
             disparity: cat(&|s| &s.disparity, 1),
             valid: cat(&|s| &s.valid, 1),
+            filled: None,
         }
     }
 }

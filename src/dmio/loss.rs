@@ -40,6 +40,20 @@ pub fn total_loss<T: Float>(
     valid: &Tensor<T>,
     max_disp: usize,
 ) -> LossTerms<T> {
+    total_loss_filled(d0_full, predictions, gt, valid, (gt, valid), max_disp)
+}
+
+/// [`total_loss`] for sparse ground truth (spec §18.6): the init and sequence terms over the
+/// sparse `gt`/`valid`, the SSIM term over the nearest-filled ground truth `filled` (map and
+/// validity; a sample with no valid pixel has validity 0 and drops out of the SSIM mean).
+pub fn total_loss_filled<T: Float>(
+    d0_full: &Var<T>,
+    predictions: &[Var<T>],
+    gt: &Tensor<T>,
+    valid: &Tensor<T>,
+    filled: (&Tensor<T>, &Tensor<T>),
+    max_disp: usize,
+) -> LossTerms<T> {
     let mask = valid_mask(gt, valid, max_disp);
     let init = smooth_l1_masked(d0_full, gt, &mask);
     let weights = sequence_weights(predictions.len());
@@ -50,7 +64,8 @@ pub fn total_loss<T: Float>(
         .reduce(|a, b| a.add(&b))
         .expect("at least one prediction");
     let last = predictions.last().expect("at least one prediction");
-    let ssim = ssim_loss_masked(last, gt, &mask, max_disp as f64);
+    let ssim_mask = valid_mask(filled.0, filled.1, max_disp);
+    let ssim = ssim_loss_masked(last, filled.0, &ssim_mask, max_disp as f64);
     let total = init
         .mul_scalar(lit(LAMBDA_INIT))
         .add(&sequence)

@@ -5,11 +5,12 @@
 
 use super::TrainError;
 pub use crate::data::Batch;
-use crate::data::{DenseAugmentor, SceneGenerator, SparseAugmentor, StereoSample};
+use crate::data::{fill_nearest, DenseAugmentor, SceneGenerator, SparseAugmentor, StereoSample};
 use crate::io::datasets::{list_samples, Dataset, Sample};
 use crate::io::disparity::read_disparity;
 use crate::io::read_image;
 use crate::tensor::random::{derive_seed, rng};
+use crate::tensor::Tensor;
 use rand::seq::SliceRandom;
 use rayon::prelude::*;
 
@@ -43,9 +44,8 @@ const AUGMENT_STREAM: u64 = 0xA06;
 pub enum Augmentor {
     /// Dense ground truth (Scene Flow, Middlebury).
     Dense(DenseAugmentor),
-    /// Sparse ground truth (KITTI). The bridge target takes `D̄0` where the ground truth is
-    /// missing (spec §15.3); the densified target of spec §18.6 ([`crate::data::fill_nearest`])
-    /// is not wired into the loss yet.
+    /// Sparse ground truth (KITTI): the batch also carries the nearest-filled ground truth of
+    /// spec §18.6 for the bridge target and the SSIM term.
     Sparse(SparseAugmentor),
 }
 
@@ -155,6 +155,32 @@ impl BatchSource for DatasetSource {
             .into_par_iter()
             .map(|b| self.sample(first + b))
             .collect();
-        Ok(Batch::stack(&samples?))
+        let samples = samples?;
+        let mut batch = Batch::stack(&samples);
+        if let Augmentor::Sparse(_) = self.augmentor {
+            batch.filled = Some(filled_ground_truth(&samples));
+        }
+        Ok(batch)
     }
+}
+
+/// The nearest-filled ground truth of each sample and its validity, `[B, 1, H, W]` each: 1
+/// everywhere, or 0 for a sample without any valid pixel (spec §18.6).
+fn filled_ground_truth(samples: &[StereoSample]) -> (Tensor<f32>, Tensor<f32>) {
+    let (h, w) = samples[0].size();
+    let (mut disp, mut valid) = (Vec::new(), Vec::new());
+    for s in samples {
+        match fill_nearest(&s.disparity, &s.valid) {
+            Some(f) => {
+                disp.extend_from_slice(f.data());
+                valid.extend(std::iter::repeat_n(1.0, h * w));
+            }
+            None => {
+                disp.extend(std::iter::repeat_n(0.0, h * w));
+                valid.extend(std::iter::repeat_n(0.0, h * w));
+            }
+        }
+    }
+    let shape = [samples.len(), 1, h, w];
+    (Tensor::new(&shape, disp), Tensor::new(&shape, valid))
 }

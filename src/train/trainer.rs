@@ -7,7 +7,7 @@ use super::TrainError;
 use crate::autograd::{zero_grad, Tape};
 use crate::dmio::bridge::training_times;
 use crate::dmio::config::{Config, UpdateRule};
-use crate::dmio::loss::{total_loss, valid_mask};
+use crate::dmio::loss::{total_loss_filled, valid_mask};
 use crate::dmio::model::Dmio;
 use crate::layers::optim::{clip_grad_norm, AdamW, AdamWConfig};
 use crate::layers::schedule::OneCycle;
@@ -90,24 +90,19 @@ impl Trainer {
             }
             _ => Vec::new(),
         };
+        // Sparse data: the bridge target and the SSIM term use the filled ground truth (§18.6).
+        let target = match &batch.filled {
+            Some((gt, valid)) => (gt, valid),
+            None => (&batch.disparity, &batch.valid),
+        };
         let tape = Tape::new();
-        let out = self.net.train_forward(
-            &tape,
-            &batch.left,
-            &batch.right,
-            &batch.disparity,
-            &batch.valid,
-            iters,
-            &times,
-        );
+        let (l, r) = (&batch.left, &batch.right);
+        let out = self
+            .net
+            .train_forward(&tape, l, r, target.0, target.1, iters, &times);
         let max_disp = self.net.config.max_disp;
-        let loss = total_loss(
-            &out.d0_full,
-            &out.disp_full,
-            &batch.disparity,
-            &batch.valid,
-            max_disp,
-        );
+        let (gt, valid) = (&batch.disparity, &batch.valid);
+        let loss = total_loss_filled(&out.d0_full, &out.disp_full, gt, valid, target, max_disp);
         let value = loss.total.value().item() as f64;
         let last = out.disp_full.last().expect("at least one iteration");
         let epe = end_point_error(last.value(), &batch.disparity, &batch.valid, max_disp);

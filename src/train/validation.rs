@@ -83,6 +83,7 @@ pub fn aloe_set(dir: &Path, factor: usize) -> Result<ValidationSet, TrainError> 
             right: box_downscale(&right, factor),
             disparity,
             valid,
+            filled: None,
         }],
     })
 }
