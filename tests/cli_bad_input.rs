@@ -289,7 +289,7 @@ fn checkpoint_whose_config_disagrees_with_the_preset() {
     );
     c.fails(
         &infer("@l.png", "@r.png", &["--preset", "big"]),
-        &["--preset big: unknown preset \"big\" (igev, dmio, tiny)"],
+        &["--preset big: unknown preset \"big\" (igev, dmio, tiny, tiny-igev)"],
     );
 }
 

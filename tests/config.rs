@@ -5,7 +5,7 @@ use dmio::dmio::config::{Config, UpdateRule};
 
 #[test]
 fn presets_are_valid_and_round_trip_through_json() {
-    for name in ["igev", "dmio", "tiny"] {
+    for name in ["igev", "dmio", "tiny", "tiny-igev"] {
         let config = Config::preset(name).unwrap();
         config.validate().unwrap_or_else(|e| panic!("{name}: {e}"));
         let text = config.to_json().to_string();
@@ -38,6 +38,13 @@ fn the_presets_differ_where_the_paper_says() {
         (dmio.train_iters, dmio.infer_iters, dmio.max_disp),
         (22, 32, 192)
     );
+    // The ablation baseline: igev's switches at tiny's widths.
+    let tiny_igev = Config::tiny_igev();
+    assert_eq!(tiny_igev.widths, tiny.widths);
+    assert_eq!(tiny_igev.max_disp, tiny.max_disp);
+    assert_eq!(tiny_igev.update, UpdateRule::Residual);
+    assert_eq!(tiny_igev.training, igev.training);
+    assert!(!tiny_igev.channel_attention && !tiny_igev.time_encoder && !tiny_igev.agent_attention);
     assert_eq!(tiny.hidden(), 64);
     assert_eq!(tiny.disparity_levels(), 24);
 }

@@ -204,3 +204,43 @@ fn a_non_finite_loss_stops_the_run_before_anything_is_written() {
     );
     assert_eq!(steps_in_curve(dir.path()), vec![0, 1, 2]);
 }
+
+/// `--training-mode` and `--reproject` reach the network's config, survive a checkpoint, and
+/// change what is trained: one step of the same batch gives another loss in each mode (the
+/// teacher-forced iterations see the bridge state, the self-fed ones the previous prediction).
+#[test]
+fn the_training_mode_is_a_setting_of_the_run() {
+    use dmio::dmio::config::TrainingMode;
+    let with = |training, reproject| TrainArgs {
+        training: Some(training),
+        reproject: Some(reproject),
+        ..args()
+    };
+    let mut forced = Trainer::new(with(TrainingMode::TeacherForced, false)).unwrap();
+    let mut fed = Trainer::new(with(TrainingMode::SelfFed, true)).unwrap();
+    assert_eq!(fed.net.config.training, TrainingMode::SelfFed);
+    assert!(fed.net.config.reproject);
+    assert_eq!(forced.net.config.training, TrainingMode::TeacherForced);
+    let batch = source(None).batch(0).unwrap();
+    let (a, b) = (
+        forced.step(&batch).unwrap().loss,
+        fed.step(&batch).unwrap().loss,
+    );
+    assert_ne!(a, b, "the two modes gave the same loss {a}");
+
+    let dir = tempfile::tempdir().unwrap();
+    let mut fed = Trainer::new(with(TrainingMode::SelfFed, true)).unwrap();
+    go(&mut fed, dir.path(), Some(2)).unwrap();
+    let resumed = load_state(&dir.path().join("state.safetensors")).unwrap();
+    assert_eq!(resumed.args, fed.args);
+    assert_eq!(resumed.net.config.training, TrainingMode::SelfFed);
+    assert!(resumed.net.config.reproject);
+
+    // The residual baseline has no bridge state to feed.
+    let baseline = TrainArgs {
+        training: Some(TrainingMode::TeacherForced),
+        ..TrainArgs::new("tiny-igev")
+    };
+    let err = Trainer::new(baseline).err().expect("teacher-forced igev");
+    assert!(err.to_string().contains("no bridge"), "{err}");
+}

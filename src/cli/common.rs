@@ -79,7 +79,7 @@ pub struct ModelArgs {
     /// (e.g. converted from the official IGEV .pth, `module.` prefix accepted) needs --preset.
     #[arg(long, value_name = "W.safetensors")]
     pub weights: PathBuf,
-    /// Network preset: igev, dmio or tiny. With a checkpoint that carries its config, the two
+    /// Network preset: igev, dmio, tiny or tiny-igev. With a checkpoint that carries its config, the two
     /// must agree.
     #[arg(long, value_name = "NAME")]
     pub preset: Option<String>,

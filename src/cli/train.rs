@@ -3,7 +3,7 @@
 
 use super::common::CliError;
 use crate::data::{Photos, SceneGenerator, SceneParams};
-use crate::train::args::{DataSpec, TrainArgs};
+use crate::train::args::{parse_training, DataSpec, TrainArgs};
 use crate::train::run::{run as run_loop, Event, Outcome, RunOptions, ValidationSet};
 use crate::train::source::{BatchSource, DatasetSource, ProceduralSource};
 use crate::train::state::load_state;
@@ -20,7 +20,7 @@ use std::sync::Arc;
 /// are used and the settings options may not be given.
 #[derive(Args, Debug)]
 pub struct TrainCliArgs {
-    /// Network preset: igev, dmio or tiny.
+    /// Network preset: igev, dmio, tiny or tiny-igev.
     #[arg(long)]
     pub preset: Option<String>,
     /// Training data: procedural, sceneflow, kitti or middlebury.
@@ -45,6 +45,13 @@ pub struct TrainCliArgs {
     pub lr: Option<f64>,
     #[arg(long)]
     pub seed: Option<u64>,
+    /// What each training iteration is fed: teacher-forced (the bridge state from the ground
+    /// truth, spec §15.3) or self-fed (the previous prediction, as IGEV). Default: the preset's.
+    #[arg(long, value_name = "MODE")]
+    pub training_mode: Option<String>,
+    /// Re-project each inference state onto the bridge (spec §15.4); stored in the checkpoint.
+    #[arg(long)]
+    pub reproject: bool,
     /// Output folder (created; must not hold a run already).
     #[arg(long, required_unless_present = "resume")]
     pub out: Option<PathBuf>,
@@ -96,6 +103,11 @@ impl TrainCliArgs {
         a.iters = self.iters.unwrap_or(a.iters);
         a.lr = self.lr.unwrap_or(a.lr);
         a.seed = self.seed.unwrap_or(a.seed);
+        a.training = match &self.training_mode {
+            Some(name) => Some(parse_training(name).map_err(CliError::input)?),
+            None => None,
+        };
+        a.reproject = self.reproject.then_some(true);
         if a.seed == VALIDATION_SEED {
             return Err(CliError::input(format!(
                 "--seed {VALIDATION_SEED} is the validation scenes' seed"
@@ -117,6 +129,8 @@ impl TrainCliArgs {
             ("--iters", self.iters.is_some()),
             ("--lr", self.lr.is_some()),
             ("--seed", self.seed.is_some()),
+            ("--training-mode", self.training_mode.is_some()),
+            ("--reproject", self.reproject),
         ];
         match given.iter().find(|(_, g)| *g) {
             Some((name, _)) => Err(CliError::input(format!(

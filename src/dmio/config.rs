@@ -172,15 +172,32 @@ impl Config {
         }
     }
 
+    /// The `igev` baseline at the widths of [`Config::tiny`]: every DMIO addition off, the
+    /// residual update, self-fed training (ours; the baseline of the small-scale ablation).
+    pub fn tiny_igev() -> Self {
+        let igev = Self::igev();
+        Self {
+            preset: "tiny-igev".into(),
+            channel_attention: igev.channel_attention,
+            smish: igev.smish,
+            time_encoder: igev.time_encoder,
+            agent_attention: igev.agent_attention,
+            update: igev.update,
+            training: igev.training,
+            ..Self::tiny()
+        }
+    }
+
     /// The preset called `name`.
     pub fn preset(name: &str) -> Result<Self, ConfigError> {
         match name {
             "igev" => Ok(Self::igev()),
             "dmio" => Ok(Self::dmio()),
             "tiny" => Ok(Self::tiny()),
+            "tiny-igev" => Ok(Self::tiny_igev()),
             other => Err(bad(
                 "preset",
-                format!("unknown preset {other:?} (igev, dmio, tiny)"),
+                format!("unknown preset {other:?} (igev, dmio, tiny, tiny-igev)"),
             )),
         }
     }

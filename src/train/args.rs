@@ -1,6 +1,7 @@
 //! What defines a training run: every setting that reaches the numbers, kept with each checkpoint
 //! so that a resumed run continues the same run.
 
+use crate::dmio::config::TrainingMode;
 use serde_json::{json, Value};
 use std::path::PathBuf;
 
@@ -33,6 +34,10 @@ pub struct TrainArgs {
     pub seed: u64,
     /// Global gradient-norm clip (IGEV: 1.0).
     pub clip: f64,
+    /// What each training iteration is fed (spec A4); `None`: the preset's.
+    pub training: Option<TrainingMode>,
+    /// Spec §15.4's re-projection at inference (and validation); `None`: the preset's.
+    pub reproject: Option<bool>,
 }
 
 impl TrainArgs {
@@ -49,6 +54,8 @@ impl TrainArgs {
             lr: 2e-4,
             seed: 0,
             clip: 1.0,
+            training: None,
+            reproject: None,
         }
     }
 
@@ -91,6 +98,8 @@ impl TrainArgs {
             "lr": self.lr,
             "seed": self.seed,
             "clip": self.clip,
+            "training": self.training.map(training_name),
+            "reproject": self.reproject,
         })
     }
 
@@ -140,6 +149,31 @@ impl TrainArgs {
             lr: float("lr")?,
             seed: uint("seed")?,
             clip: float("clip")?,
+            // Both are optional: checkpoints written before they existed have neither.
+            training: match value.get("training").and_then(Value::as_str) {
+                Some(name) => Some(parse_training(name)?),
+                None => None,
+            },
+            reproject: value.get("reproject").and_then(Value::as_bool),
         })
+    }
+}
+
+/// The command-line and JSON name of a training mode.
+pub fn training_name(mode: TrainingMode) -> &'static str {
+    match mode {
+        TrainingMode::TeacherForced => "teacher-forced",
+        TrainingMode::SelfFed => "self-fed",
+    }
+}
+
+/// The training mode called `name` (`teacher-forced` or `self-fed`).
+pub fn parse_training(name: &str) -> Result<TrainingMode, String> {
+    match name {
+        "teacher-forced" => Ok(TrainingMode::TeacherForced),
+        "self-fed" => Ok(TrainingMode::SelfFed),
+        other => Err(format!(
+            "--training-mode {other}: must be teacher-forced or self-fed"
+        )),
     }
 }

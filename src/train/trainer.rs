@@ -6,7 +6,7 @@ use super::source::Batch;
 use super::TrainError;
 use crate::autograd::{zero_grad, Tape};
 use crate::dmio::bridge::training_times;
-use crate::dmio::config::{Config, UpdateRule};
+use crate::dmio::config::{Config, TrainingMode, UpdateRule};
 use crate::dmio::loss::{total_loss_filled, valid_mask};
 use crate::dmio::model::Dmio;
 use crate::layers::optim::{clip_grad_norm, AdamW, AdamWConfig};
@@ -49,6 +49,16 @@ impl Trainer {
         let mut config =
             Config::preset(&args.preset).map_err(|e| TrainError::Settings(e.to_string()))?;
         config.train_iters = args.iters;
+        if let Some(mode) = args.training {
+            if config.update != UpdateRule::Bridge && mode == TrainingMode::TeacherForced {
+                return Err(TrainError::Settings(format!(
+                    "--training-mode teacher-forced: preset {} has no bridge to force",
+                    args.preset
+                )));
+            }
+            config.training = mode;
+        }
+        config.reproject = args.reproject.unwrap_or(config.reproject);
         let net = Dmio::new(config, args.seed);
         Ok(Self::resume(net, args, 0))
     }
