@@ -418,3 +418,20 @@ fn dataset_options_that_do_not_fit() {
         &["--gt-format: unknown format \"png\" (pfm, png8, kitti16)"],
     );
 }
+
+#[test]
+fn bad_downscale_factors() {
+    let c = Case::new();
+    c.fails(
+        &infer("@l.png", "@r.png", &["--downscale", "0"]),
+        &["--downscale 0: the factor must be between 1 and 16"],
+    );
+    c.fails(
+        &infer("@l.png", "@r.png", &["--downscale", "3"]),
+        &["l.png: the image is 64x64, 21x21 at --downscale 3; both sides must be at least 32 px"],
+    );
+    c.fails(
+        &eval("@gt.pfm", &["--downscale", "4"]),
+        &["l.png: the image is 64x64, 16x16 at --downscale 4"],
+    );
+}

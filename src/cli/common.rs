@@ -1,10 +1,12 @@
 //! What the subcommands share: the error type and its exit codes, the model options and
 //! checkpoint loading, the up-front checks of inputs and outputs, and the final summary line.
 
+use crate::dmio::bundled::bundled_file;
 use crate::dmio::config::Config;
 use crate::dmio::model::Dmio;
+use crate::eval::downscale::box_downscale;
 use crate::io::{check_output_path, read_image, IoError};
-use crate::layers::checkpoint::load_checkpoint;
+use crate::layers::checkpoint::load_checkpoint_file;
 use crate::layers::Module;
 use crate::tensor::io::SafetensorsFile;
 use crate::tensor::Tensor;
@@ -77,8 +79,9 @@ pub fn exit_with(result: Result<(), CliError>) -> std::process::ExitCode {
 pub struct ModelArgs {
     /// Checkpoint (safetensors). A file written by dmio carries its config; a bare state_dict
     /// (e.g. converted from the official IGEV .pth, `module.` prefix accepted) needs --preset.
+    /// Default: the bundled model (weights/dmio-tiny.safetensors, embedded at build time).
     #[arg(long, value_name = "W.safetensors")]
-    pub weights: PathBuf,
+    pub weights: Option<PathBuf>,
     /// Network preset: igev, dmio, tiny or tiny-igev. With a checkpoint that carries its config, the two
     /// must agree.
     #[arg(long, value_name = "NAME")]
@@ -103,12 +106,13 @@ pub struct Model {
 
 /// Fields of a config that do not change the network a checkpoint holds: the preset's name, the
 /// training-only settings and the run-time defaults (`--iters`, `--max-disp` override those).
-const RUNTIME_FIELDS: [&str; 5] = [
+const RUNTIME_FIELDS: [&str; 6] = [
     "preset",
     "train_iters",
     "infer_iters",
     "max_disp",
     "training",
+    "reproject",
 ];
 
 /// The first field (dotted path) where two config JSON objects differ, with both values.
@@ -171,8 +175,20 @@ impl ModelArgs {
     /// The config the checkpoint is run with: the file's own (checked against `--preset` if
     /// given), or the preset's for a bare state_dict; `--max-disp` applied; validated.
     pub fn config(&self) -> Result<Config, CliError> {
-        let shown = self.weights.display();
-        let file = SafetensorsFile::open(&self.weights).map_err(|e| CliError::input(e.0))?;
+        self.config_of(&self.open()?)
+    }
+
+    /// The checkpoint: `--weights`, or the bundled one.
+    fn open(&self) -> Result<SafetensorsFile, CliError> {
+        match &self.weights {
+            Some(path) => SafetensorsFile::open(path).map_err(|e| CliError::input(e.0)),
+            None => Ok(bundled_file()),
+        }
+    }
+
+    /// [`ModelArgs::config`] of an opened checkpoint.
+    fn config_of(&self, file: &SafetensorsFile) -> Result<Config, CliError> {
+        let shown = file.name();
         let meta = file.metadata().map_err(|e| CliError::input(e.0))?;
         let preset = match &self.preset {
             Some(p) => Some(
@@ -216,11 +232,12 @@ impl ModelArgs {
     /// Loads the checkpoint strictly (an error names each missing, unexpected or misshaped
     /// tensor) into a network in evaluation mode, and settles the iteration count.
     pub fn load(&self) -> Result<Model, CliError> {
-        let config = self.config()?;
+        let file = self.open()?;
+        let config = self.config_of(&file)?;
         let iters = self.iters.unwrap_or(config.infer_iters);
         check_iters(iters)?;
         let net = Dmio::<f32>::new(config, 0);
-        load_checkpoint(&self.weights, &net).map_err(|e| CliError::input(shorten(&e.0, 6)))?;
+        load_checkpoint_file(&file, &net).map_err(|e| CliError::input(shorten(&e.0, 6)))?;
         net.set_training(false);
         Ok(Model { net, iters })
     }
@@ -270,6 +287,41 @@ pub fn read_pair(left: &Path, right: &Path) -> Result<(Tensor<f32>, Tensor<f32>)
         )));
     }
     Ok((l, r))
+}
+
+/// A pair read by [`read_pair`] reduced by `--downscale k` (a `k × k` box filter, see
+/// [`box_downscale`]; 1 keeps it); the reduced sides must still be at least [`MIN_SIDE`].
+pub fn downscale_pair(
+    (l, r): (Tensor<f32>, Tensor<f32>),
+    k: usize,
+    left: &Path,
+) -> Result<(Tensor<f32>, Tensor<f32>), CliError> {
+    let (h, w) = size_of(&l);
+    if h / k < MIN_SIDE || w / k < MIN_SIDE {
+        return Err(CliError::input(format!(
+            "{}: the image is {w}x{h}, {}x{} at --downscale {k}; both sides must be at least {MIN_SIDE} px",
+            left.display(),
+            w / k,
+            h / k
+        )));
+    }
+    match k {
+        1 => Ok((l, r)),
+        k => Ok((box_downscale(&l, k), box_downscale(&r, k))),
+    }
+}
+
+/// The largest `--downscale` factor.
+pub const MAX_DOWNSCALE: usize = 16;
+
+/// `--downscale K` is allowed (1 to [`MAX_DOWNSCALE`]).
+pub fn check_downscale(k: usize) -> Result<(), CliError> {
+    match (1..=MAX_DOWNSCALE).contains(&k) {
+        true => Ok(()),
+        false => Err(CliError::input(format!(
+            "--downscale {k}: the factor must be between 1 and {MAX_DOWNSCALE}"
+        ))),
+    }
 }
 
 /// Peak resident memory of this process in MiB (`VmHWM` of `/proc/self/status`; 0 where that

@@ -1,10 +1,13 @@
 //! `dmio eval`: the metrics of spec §19 for one pair against its ground truth, or for a whole
 //! benchmark split laid out as the official download (`--dataset`, `--root`).
 
-use super::common::{read_pair, size_of, CliError, Model, ModelArgs, RunClock};
+use super::common::{
+    check_downscale, downscale_pair, read_pair, size_of, CliError, Model, ModelArgs, RunClock,
+};
 use super::infer::{describe, run_network, OutputArgs};
 use super::pipeline::Stage;
 use super::progress::Progress;
+use crate::eval::downscale::{centre_samples, downscale_ground_truth};
 use crate::eval::metrics::format_table;
 use crate::eval::{Counts, Metrics, Protocol};
 use crate::io::datasets::{list_samples, Dataset, Sample};
@@ -34,6 +37,11 @@ pub struct EvalArgs {
     /// Non-occlusion mask (one-pair mode): only pixels where it is 255 count.
     #[arg(long, value_name = "M")]
     pub mask: Option<PathBuf>,
+    /// One-pair mode: run at 1/K of the size (images by a K×K box filter; the ground truth and
+    /// mask take each block's centre pixel, disparities divided by K). The metrics are in
+    /// reduced-size pixels.
+    #[arg(long, value_name = "K", default_value_t = 1)]
+    pub downscale: usize,
     /// Evaluate a whole split: middlebury, eth3d, kitti2012, kitti2015 or sceneflow.
     #[arg(long, value_name = "NAME")]
     pub dataset: Option<String>,
@@ -93,6 +101,7 @@ fn read_sample(
     gt: &Path,
     format: Option<GtFormat>,
     mask: Option<&Path>,
+    downscale: usize,
 ) -> Result<Pair, CliError> {
     let (l, r) = read_pair(left, right)?;
     let images = size_of(&l);
@@ -109,6 +118,17 @@ fn read_sample(
             Some(t)
         }
         None => None,
+    };
+    let (l, r) = downscale_pair((l, r), downscale, left)?;
+    let (truth, mask) = match downscale {
+        1 => (truth, mask),
+        k => {
+            let (disp, valid) = downscale_ground_truth(&truth.disp, &truth.valid, k);
+            (
+                GroundTruth { disp, valid },
+                mask.map(|m| centre_samples(&m, k)),
+            )
+        }
     };
     Ok(Pair {
         left: l,
@@ -143,6 +163,7 @@ fn report(rows: &[(String, Metrics)], json: Value) {
 pub fn run(args: &EvalArgs) -> Result<(), CliError> {
     let mut clock = RunClock::new();
     args.model.check()?;
+    check_downscale(args.downscale)?;
     let format = match &args.gt_format {
         Some(f) => Some(
             f.parse::<GtFormat>()
@@ -164,6 +185,7 @@ pub fn run(args: &EvalArgs) -> Result<(), CliError> {
                 ("--out", args.output.out.is_some()),
                 ("--png16", args.output.png16.is_some()),
                 ("--color", args.output.color.is_some()),
+                ("--downscale", args.downscale != 1),
             ]);
             if let Some(opt) = other {
                 return Err(CliError::input(format!(
@@ -197,7 +219,7 @@ pub fn run(args: &EvalArgs) -> Result<(), CliError> {
                 need(&args.gt, "--gt")?,
             );
             args.output.check()?;
-            let pair = read_sample(&l, &r, &g, format, args.mask.as_deref())?;
+            let pair = read_sample(&l, &r, &g, format, args.mask.as_deref(), args.downscale)?;
             let model = args.model.load()?;
             let mut progress = Progress::new(Stage::count(model.iters), args.model.quiet);
             let pred = run_network(&model, &pair.left, &pair.right, &progress, "", &mut clock);
@@ -219,6 +241,7 @@ pub fn run(args: &EvalArgs) -> Result<(), CliError> {
                 "gt_format": pair.gt_format.to_string(),
                 "mask": args.mask.as_ref().map(|m| m.display().to_string()),
                 "iters": model.iters,
+                "downscale": args.downscale,
                 "seconds": clock.total(),
             });
             report(
@@ -256,7 +279,7 @@ fn run_dataset(
             mask,
             name,
         } = s;
-        let pair = read_sample(left, right, gt, Some(*gt_format), mask.as_deref())?;
+        let pair = read_sample(left, right, gt, Some(*gt_format), mask.as_deref(), 1)?;
         let prefix = format!("[{}/{}] {name}: ", i + 1, samples.len());
         let pred = run_network(&model, &pair.left, &pair.right, &progress, &prefix, clock);
         per_image.push((name.clone(), counts(&protocol, &pred, &pair)));

@@ -1,7 +1,10 @@
 //! `dmio infer`: the disparity of one stereo pair, written as PFM, KITTI 16-bit PNG and/or a
 //! colour-mapped PNG.
 
-use super::common::{check_outputs, read_pair, size_of, CliError, Model, ModelArgs, RunClock};
+use super::common::{
+    check_downscale, check_outputs, downscale_pair, read_pair, size_of, CliError, Model, ModelArgs,
+    RunClock,
+};
 use super::pipeline::{infer_staged, Stage};
 use super::progress::Progress;
 use crate::io::colormap::write_color_png;
@@ -92,6 +95,10 @@ pub struct InferArgs {
     /// Right image, the same size as the left.
     #[arg(long, value_name = "R")]
     pub right: PathBuf,
+    /// Run at 1/K of the size: both images reduced by a K×K box filter. The outputs have the
+    /// reduced size, and their disparities are in its pixels (K times smaller).
+    #[arg(long, value_name = "K", default_value_t = 1)]
+    pub downscale: usize,
     #[command(flatten)]
     pub model: ModelArgs,
     #[command(flatten)]
@@ -137,8 +144,10 @@ pub fn run(args: &InferArgs) -> Result<(), CliError> {
             "nothing to write: give --out D.pfm, --png16 D.png and/or --color D_color.png",
         ));
     }
+    check_downscale(args.downscale)?;
     args.output.check()?;
-    let (left, right) = read_pair(&args.left, &args.right)?;
+    let pair = read_pair(&args.left, &args.right)?;
+    let (left, right) = downscale_pair(pair, args.downscale, &args.left)?;
     let model = args.model.load()?;
     let mut progress = Progress::new(super::pipeline::Stage::count(model.iters), args.model.quiet);
     let disp = run_network(&model, &left, &right, &progress, "", &mut clock);

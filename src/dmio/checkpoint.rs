@@ -5,7 +5,7 @@
 
 use super::config::Config;
 use super::model::Dmio;
-use crate::layers::checkpoint::{load_checkpoint, save_checkpoint};
+use crate::layers::checkpoint::{load_checkpoint_file, save_checkpoint};
 use crate::tensor::io::SafetensorsFile;
 use crate::tensor::{Float, TensorError};
 use std::collections::BTreeMap;
@@ -26,8 +26,16 @@ impl<T: Float> Dmio<T> {
     /// bad field) and then, strictly, every tensor. `fallback` is used for a file without a
     /// config (a bare state_dict); without either it is an error.
     pub fn load(path: impl AsRef<Path>, fallback: Option<Config>) -> Result<Self, TensorError> {
-        let shown = path.as_ref().display().to_string();
-        let meta = SafetensorsFile::open(&path)?.metadata()?;
+        Self::load_file(&SafetensorsFile::open(&path)?, fallback)
+    }
+
+    /// [`Dmio::load`] from a file already read (or embedded in the binary).
+    pub fn load_file(
+        file: &SafetensorsFile,
+        fallback: Option<Config>,
+    ) -> Result<Self, TensorError> {
+        let shown = file.name();
+        let meta = file.metadata()?;
         let config = match (meta.get(CONFIG_KEY), fallback) {
             (Some(text), _) => {
                 Config::from_json(text).map_err(|e| TensorError(format!("{shown}: {e}")))?
@@ -43,7 +51,7 @@ impl<T: Float> Dmio<T> {
             .validate()
             .map_err(|e| TensorError(format!("{shown}: {e}")))?;
         let net = Dmio::new(config, 0);
-        load_checkpoint(path, &net)?;
+        load_checkpoint_file(file, &net)?;
         Ok(net)
     }
 }

@@ -1,6 +1,7 @@
 //! The DMIO network of the paper, one file per module (spec §2–§17).
 
 pub mod bridge;
+pub mod bundled;
 pub mod checkpoint;
 pub mod config;
 mod config_json;

@@ -37,8 +37,15 @@ pub fn load_checkpoint<T: Float>(
     path: impl AsRef<Path>,
     module: &dyn Module<T>,
 ) -> Result<BTreeMap<String, String>, TensorError> {
-    let shown = path.as_ref().display().to_string();
-    let file = SafetensorsFile::open(&path)?;
+    load_checkpoint_file(&SafetensorsFile::open(&path)?, module)
+}
+
+/// [`load_checkpoint`] from a file already read (or embedded in the binary).
+pub fn load_checkpoint_file<T: Float>(
+    file: &SafetensorsFile,
+    module: &dyn Module<T>,
+) -> Result<BTreeMap<String, String>, TensorError> {
+    let shown = file.name();
     let tensors = file.tensors()?;
     let names = tensors.names();
     let mut source = BTreeMap::new();

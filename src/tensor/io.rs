@@ -20,6 +20,20 @@ impl SafetensorsFile {
         Ok(Self { path, bytes })
     }
 
+    /// A file already in memory (e.g. embedded in the binary); `name` stands for its path in
+    /// messages.
+    pub fn from_bytes(name: &str, bytes: Vec<u8>) -> Self {
+        Self {
+            path: name.to_string(),
+            bytes,
+        }
+    }
+
+    /// The name given in messages (the path it was read from).
+    pub fn name(&self) -> &str {
+        &self.path
+    }
+
     /// The parsed header and tensor views.
     pub fn tensors(&self) -> Result<SafeTensors<'_>, TensorError> {
         SafeTensors::deserialize(&self.bytes)

@@ -8,6 +8,7 @@ use super::curve::{Curve, Validation};
 use super::source::Batch;
 use super::state::save_state;
 use super::trainer::{StepStats, Trainer};
+use super::validation::score;
 use super::{source::BatchSource, TrainError};
 use crate::layers::Module;
 use std::path::Path;
@@ -128,31 +129,13 @@ fn validate_all(
     Ok(())
 }
 
-/// EPE and bad-2 (%) of the network's inference on `set`, pooled over all valid pixels. The
-/// network goes to evaluation mode and back, with its 2-D BatchNorms frozen again (IGEV re-applies
-/// `freeze_bn` after every validation, spec §18.4).
+/// [`score`] in evaluation mode, back to training mode after with the 2-D BatchNorms frozen again
+/// (IGEV re-applies `freeze_bn` after every validation, spec §18.4).
 fn evaluate(trainer: &Trainer, set: &ValidationSet, iters: usize) -> (f64, f64) {
     let net = &trainer.net;
     net.set_training(false);
-    let (mut sum, mut bad, mut count) = (0.0f64, 0usize, 0usize);
-    for pair in &set.pairs {
-        let pred = net.infer(&pair.left, &pair.right, iters);
-        let it = pred
-            .data()
-            .iter()
-            .zip(pair.disparity.data())
-            .zip(pair.valid.data());
-        for ((&p, &g), &v) in it {
-            if v > 0.5 && g.is_finite() {
-                let e = (p as f64 - g as f64).abs();
-                sum += e;
-                bad += usize::from(e > 2.0);
-                count += 1;
-            }
-        }
-    }
+    let scores = score(net, set, iters);
     net.set_training(true);
     net.freeze_batch_norms_2d();
-    let n = count.max(1) as f64;
-    (sum / n, 100.0 * bad as f64 / n)
+    scores
 }

@@ -4,9 +4,10 @@
 use super::run::ValidationSet;
 use super::TrainError;
 use crate::data::{Batch, SceneGenerator};
+use crate::dmio::model::Dmio;
+use crate::eval::downscale::{box_downscale, downscale_ground_truth};
 use crate::io::disparity::{read_disparity, GtFormat};
 use crate::io::read_image;
-use crate::tensor::Tensor;
 use std::path::Path;
 
 /// The seed of the held-aside procedural scenes. Training runs may not use it.
@@ -20,52 +21,6 @@ pub fn procedural_set(generator: &SceneGenerator, count: usize) -> ValidationSet
             .map(|i| generator.batch(VALIDATION_SEED, i, 1))
             .collect(),
     }
-}
-
-/// `[1, C, H, W]` reduced by `factor` in both directions by averaging `factor × factor` blocks
-/// (the last partial row and column of blocks are dropped).
-pub fn box_downscale(image: &Tensor<f32>, factor: usize) -> Tensor<f32> {
-    let [b, c, h, w] = image
-        .shape()
-        .try_into()
-        .expect("box_downscale: [B, C, H, W]");
-    let (oh, ow) = (h / factor, w / factor);
-    let data = image.data();
-    let area = (factor * factor) as f64;
-    Tensor::from_fn(&[b, c, oh, ow], |i| {
-        let (plane, y, x) = (i / (oh * ow), (i / ow) % oh, i % ow);
-        let mut sum = 0.0f64;
-        for dy in 0..factor {
-            let row = (plane * h + y * factor + dy) * w + x * factor;
-            sum += data[row..row + factor]
-                .iter()
-                .map(|&v| v as f64)
-                .sum::<f64>();
-        }
-        (sum / area) as f32
-    })
-}
-
-/// Ground truth `[1, 1, H, W]` (with its validity) reduced by `factor`: each block takes the
-/// disparity of its centre pixel `(f·y + f/2, f·x + f/2)` divided by `f` (the value a
-/// disparity has at the reduced width), valid where that pixel is.
-pub fn downscale_ground_truth(
-    disp: &Tensor<f32>,
-    valid: &Tensor<f32>,
-    factor: usize,
-) -> (Tensor<f32>, Tensor<f32>) {
-    let [_, _, h, w] = disp
-        .shape()
-        .try_into()
-        .expect("downscale_ground_truth: [1, 1, H, W]");
-    let (oh, ow) = (h / factor, w / factor);
-    let centre = |y: usize, x: usize| (y * factor + factor / 2) * w + x * factor + factor / 2;
-    let pick = |t: &Tensor<f32>, scale: f32| {
-        Tensor::from_fn(&[1, 1, oh, ow], |i| {
-            t.data()[centre(i / ow, i % ow)] * scale
-        })
-    };
-    (pick(disp, 1.0 / factor as f32), pick(valid, 1.0))
 }
 
 /// The Aloe pair of `dir` (aloeL.jpg, aloeR.jpg, aloeGT.png: 8-bit disparity, 0 = unknown)
@@ -86,4 +41,28 @@ pub fn aloe_set(dir: &Path, factor: usize) -> Result<ValidationSet, TrainError> 
             filled: None,
         }],
     })
+}
+
+/// EPE and bad-2 (%) of `net`'s inference with `iters` updates on `set`, pooled over all valid
+/// pixels (call `set_training(false)` first for the running statistics).
+pub fn score(net: &Dmio<f32>, set: &ValidationSet, iters: usize) -> (f64, f64) {
+    let (mut sum, mut bad, mut count) = (0.0f64, 0usize, 0usize);
+    for pair in &set.pairs {
+        let pred = net.infer(&pair.left, &pair.right, iters);
+        let it = pred
+            .data()
+            .iter()
+            .zip(pair.disparity.data())
+            .zip(pair.valid.data());
+        for ((&p, &g), &v) in it {
+            if v > 0.5 && g.is_finite() {
+                let e = (p as f64 - g as f64).abs();
+                sum += e;
+                bad += usize::from(e > 2.0);
+                count += 1;
+            }
+        }
+    }
+    let n = count.max(1) as f64;
+    (sum / n, 100.0 * bad as f64 / n)
 }
