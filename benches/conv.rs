@@ -1,4 +1,5 @@
-//! Convolution benchmarks, forward + backward (all three gradients) in f32 through the tape:
+//! Convolution benchmarks, forward + backward (all three gradients) in f32 through the tape
+//! (the leaves and the upstream gradient are made outside the timed region):
 //! a 2-D layer `conv2d 128→128, 3×3, pad 1` on `1×128×64×128` and a 3-D layer
 //! `conv3d 16→16, 3×3×3, pad 1` on `1×16×48×64×128`.
 //!
@@ -6,7 +7,7 @@
 //! prints one `<case> <ms>` line per case (median of a few timed runs) and exits;
 //! `benches/torch_conv.py` parses those lines and times the same layers in PyTorch.
 
-use criterion::{criterion_group, Criterion};
+use criterion::{criterion_group, BatchSize, Criterion};
 use dmio::autograd::{Tape, Var};
 use dmio::tensor::conv::ConvArgs;
 use dmio::tensor::random::{normal, rng};
@@ -42,41 +43,50 @@ fn cases() -> Vec<Case> {
     ]
 }
 
-/// A closure running one forward + backward of `case` on fixed random data.
-fn runner(case: &Case) -> impl FnMut() {
+/// The leaves of one run (fresh copies of the case's fixed random data) and the upstream
+/// gradient: made outside the timed region, as `benches/torch_conv.py` makes its tensors once.
+type Inputs = (Tensor<f32>, Tensor<f32>, Tensor<f32>, Tensor<f32>);
+
+/// A closure making the inputs of one run of `case`.
+fn inputs(case: &Case) -> impl FnMut() -> Inputs {
     let mut r = rng(3);
     let x = normal::<f32>(&case.x, &mut r);
     let w = normal::<f32>(&case.w, &mut r);
     let b = normal::<f32>(&[case.w[0]], &mut r);
-    let op = case.op;
-    let mut upstream: Option<Tensor<f32>> = None;
-    move || {
+    let y_shape = {
         let tape = Tape::new();
         let (xv, wv, bv) = (
             tape.leaf(x.clone()),
             tape.leaf(w.clone()),
             tape.leaf(b.clone()),
         );
-        let y = op(&xv, &wv, &bv);
-        let g = upstream
-            .get_or_insert_with(|| Tensor::full(y.shape(), 1e-3))
-            .clone();
-        let grads = y.backward_with(g);
-        black_box((
-            grads.get(&xv).map(|t| t.len()),
-            grads.get(&wv).map(|t| t.len()),
-        ));
-    }
+        (case.op)(&xv, &wv, &bv).shape().to_vec()
+    };
+    let upstream = Tensor::full(&y_shape, 1e-3);
+    move || (x.clone(), w.clone(), b.clone(), upstream.clone())
+}
+
+/// One forward + backward of `case` (all three gradients) through the tape.
+fn run(case: &Case, (x, w, b, upstream): Inputs) {
+    let tape = Tape::new();
+    let (xv, wv, bv) = (tape.leaf(x), tape.leaf(w), tape.leaf(b));
+    let y = (case.op)(&xv, &wv, &bv);
+    let grads = y.backward_with(upstream);
+    black_box((
+        grads.get(&xv).map(|t| t.len()),
+        grads.get(&wv).map(|t| t.len()),
+    ));
 }
 
 fn print_ms() {
     for case in cases() {
-        let mut run = runner(&case);
-        run(); // warm-up
+        let mut make = inputs(&case);
+        run(&case, make()); // warm-up
         let mut times: Vec<f64> = (0..5)
             .map(|_| {
+                let data = make();
                 let start = Instant::now();
-                run();
+                run(&case, data);
                 start.elapsed().as_secs_f64() * 1e3
             })
             .collect();
@@ -92,8 +102,10 @@ fn bench_conv(c: &mut Criterion) {
         .measurement_time(Duration::from_secs(5))
         .warm_up_time(Duration::from_millis(500));
     for case in cases() {
-        let mut run = runner(&case);
-        group.bench_function(case.name, |bench| bench.iter(&mut run));
+        let mut make = inputs(&case);
+        group.bench_function(case.name, |bench| {
+            bench.iter_batched(&mut make, |data| run(&case, data), BatchSize::LargeInput)
+        });
     }
     group.finish();
 }

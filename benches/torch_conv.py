@@ -47,12 +47,14 @@ def torch_ms(x_shape, w_shape, op) -> float:
     x = torch.randn(x_shape, generator=gen).requires_grad_(True)
     w = torch.randn(w_shape, generator=gen).requires_grad_(True)
     b = torch.randn(w_shape[0], generator=gen).requires_grad_(True)
+    # The upstream gradient is made once, outside the timed runs (as benches/conv.rs does).
+    upstream = torch.full_like(op(x, w, b, padding=1), 1e-3)
 
     def run():
         for t in (x, w, b):
             t.grad = None
         y = op(x, w, b, padding=1)
-        y.backward(torch.full_like(y, 1e-3))
+        y.backward(upstream)
 
     run()
     times = []

@@ -7,7 +7,7 @@ mod common;
 
 use common::assert_deterministic;
 use dmio::autograd::{Tape, Var};
-use dmio::tensor::conv::{naive, tile_len, ConvArgs, ConvGeom};
+use dmio::tensor::conv::{naive, tile_len, window, ConvArgs, ConvGeom};
 use dmio::tensor::random::{normal, rng};
 use dmio::tensor::Tensor;
 use proptest::prelude::*;
@@ -244,8 +244,9 @@ proptest! {
     }
 }
 
-/// Fixed problems with enough im2col rows that the output spans several tiles, with tile
-/// boundaries inside output rows.
+/// Fixed problems with enough im2col rows that the output spans several im2col tiles, with tile
+/// boundaries inside output rows (the stride-1 ones take the window path, which tiles them its
+/// own way; see `window_tiles_match_naive`).
 #[test]
 fn tiled_paths_match_naive() {
     let base = Problem {
@@ -315,6 +316,91 @@ fn tiled_paths_match_naive() {
         let err = compare_with_naive(p);
         assert!(err <= NAIVE_TOLERANCE, "error {err:.3e} for {p:?}");
     }
+}
+
+/// Fixed stride-1 problems that the window path (`tensor::conv::window`) cuts into several
+/// bands along every axis it tiles: planes (the window budget), rows, and columns (outputs wider
+/// than `MAX_TILE_COLS`), with dilation, uneven padding, and padding beyond the kernel's reach
+/// (whose input gradient is not a stride-1 convolution and takes the col2im path instead).
+#[test]
+fn window_tiles_match_naive() {
+    let base = Problem {
+        dims: 2,
+        transposed: false,
+        batch: 1,
+        groups: 1,
+        cin_g: 2,
+        cout_g: 3,
+        kernel: [1, 3, 3],
+        input: [1; 3],
+        args: ConvArgs::new(),
+        seed: 11,
+    };
+    let problems = [
+        // Columns: 530 + 2·2 − 2·4 = 526 output columns, cut in 3; dilation 2 along W.
+        Problem {
+            kernel: [1, 3, 5],
+            input: [1, 9, 530],
+            args: ConvArgs {
+                padding: [0, 2, 2],
+                dilation: [1, 1, 2],
+                ..ConvArgs::new()
+            },
+            ..base.clone()
+        },
+        // Planes and rows: 3-D, 40 channels per group (windows of few planes), two groups,
+        // batch 2, dilation 2 along D.
+        Problem {
+            dims: 3,
+            batch: 2,
+            groups: 2,
+            cin_g: 40,
+            cout_g: 2,
+            kernel: [3, 3, 3],
+            input: [9, 30, 21],
+            args: ConvArgs {
+                padding: [2, 1, 0],
+                dilation: [2, 1, 1],
+                ..ConvArgs::new().groups(2)
+            },
+            ..base.clone()
+        },
+        // Padding 2 around a 1×2 kernel: more than the kernel reaches.
+        Problem {
+            kernel: [1, 1, 2],
+            input: [1, 40, 33],
+            args: ConvArgs {
+                padding: [0, 2, 2],
+                ..ConvArgs::new()
+            },
+            ..base.clone()
+        },
+    ];
+    for p in &problems {
+        let geom = p.geom();
+        assert!(
+            window::applies(&geom),
+            "{p:?} does not take the window path"
+        );
+        let bands = window::tile_bands(&geom);
+        let err = compare_with_naive(p);
+        assert!(
+            err <= NAIVE_TOLERANCE,
+            "error {err:.3e} for {p:?} ({bands:?} bands)"
+        );
+    }
+    let bands = |p: &Problem| window::tile_bands(&p.geom());
+    assert!(
+        bands(&problems[0])[2] > 1,
+        "columns {:?}",
+        bands(&problems[0])
+    );
+    assert!(
+        bands(&problems[1])[0] > 1,
+        "planes {:?}",
+        bands(&problems[1])
+    );
+    assert!(bands(&problems[1])[1] > 1, "rows {:?}", bands(&problems[1]));
 }
 
 #[test]

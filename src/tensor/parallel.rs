@@ -71,3 +71,34 @@ pub fn sum_f64<T: Float>(values: &[T]) -> f64 {
 pub fn sequential_sum<T: Float>(values: &[T]) -> f64 {
     values.iter().fold(0.0, |acc, &v| acc + v.to_f64_exact())
 }
+
+/// An output buffer's pointer, shared by parallel tasks that each write a disjoint part of it
+/// (tiles of a GEMM's C, tiles of a convolution's output). Whoever creates one must keep the
+/// `&mut [T]` it came from borrowed until every task has joined, and give the tasks disjoint
+/// parts: that is what makes the `Send`/`Sync` impls below sound.
+pub(crate) struct SharedOut<T>(*mut T);
+
+impl<T> Clone for SharedOut<T> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+
+impl<T> Copy for SharedOut<T> {}
+
+// SAFETY: tasks only write through the pointer to disjoint parts of the buffer, which stays
+// borrowed by the creator until all tasks have joined (the contract above).
+unsafe impl<T: Send> Send for SharedOut<T> {}
+// SAFETY: as above.
+unsafe impl<T: Send> Sync for SharedOut<T> {}
+
+impl<T> SharedOut<T> {
+    /// Shares `out` (which the caller keeps borrowed while the tasks run).
+    pub(crate) fn new(out: &mut [T]) -> Self {
+        Self(out.as_mut_ptr())
+    }
+
+    pub(crate) fn get(&self) -> *mut T {
+        self.0
+    }
+}

@@ -4,7 +4,7 @@
 use super::im2col::{col2im, im2col, TileMap};
 use super::{
     check_len, columns, conv_forward, for_each_block, for_each_item, items, tile_len, tiles,
-    weight_block, ConvGeom,
+    weight_block, window, ConvGeom,
 };
 use crate::tensor::gemm::{gemm, MatRef};
 use crate::tensor::{Float, Tensor};
@@ -101,6 +101,9 @@ pub fn conv_backward_weight<T: Float>(x: &Tensor<T>, gy: &Tensor<T>, geom: &Conv
         gy,
         &geom.y_shape(),
     );
+    if window::applies(geom) {
+        return window::backward_weight(x, gy, geom);
+    }
     let (cig, cog, rows) = (geom.cin_g(), geom.cout_g(), geom.col_rows());
     let (nin, nout) = (geom.in_len(), geom.out_len());
     let x_block = |blk: usize| &x.data()[blk * cig * nin..][..cig * nin];

@@ -1,7 +1,9 @@
 //! The forward convolution `y[b, g] = W_g · X_col[b, g] + bias`, tile by tile.
 
 use super::im2col::{im2col, TileMap};
-use super::{check_len, for_each_block, for_each_item, items, tile_len, weight_block, ConvGeom};
+use super::{
+    check_len, for_each_block, for_each_item, items, tile_len, weight_block, window, ConvGeom,
+};
 use crate::tensor::gemm::{gemm, MatRef};
 use crate::tensor::{Float, Tensor};
 
@@ -21,6 +23,9 @@ pub fn conv_forward<T: Float>(
     check_len("conv", "weight", w, &geom.w_shape());
     if let Some(b) = bias {
         check_len("conv", "bias", b, &[geom.cout]);
+    }
+    if window::applies(geom) {
+        return window::forward(x, w, bias, geom);
     }
     let (cig, cog, rows) = (geom.cin_g(), geom.cout_g(), geom.col_rows());
     let (nin, nout) = (geom.in_len(), geom.out_len());

@@ -10,11 +10,18 @@
 //! * weight gradient ([`conv_backward_weight`]): `gW_g = Σ_b gy[b, g] · X_colᵀ`;
 //! * bias gradient ([`channel_sums`]): `gb[c] = Σ_{b, o} gy[b, c, o]`.
 //!
+//! **Stride 1** ([`window`]): the im2col matrix is read in place. Each tile of output positions
+//! copies the input region it reads into a small zero-padded window, in which every im2col row is
+//! a shifted window of the window; forward and weight gradient run on the window directly
+//! (`gemm_rows`, `gemm_rows_t`), and the input gradient is again a stride-1 convolution (below).
+//! This is most of DMIO's convolutions and spares the `kD·kH·kW`-fold copy; the im2col tiles
+//! below serve every other stride.
+//!
 //! A transposed convolution is the adjoint of a convolution, so its forward is
 //! [`conv_backward_input`], its input gradient is [`conv_forward`] and its weight gradient is
 //! [`conv_backward_weight`] with the roles of `x` and `gy` exchanged (see `autograd::ops::conv`).
 //!
-//! **Scratch memory.** `X_col` is never built whole. Output positions are cut into tiles of
+//! **Scratch memory.** `X_col` is never built whole (for the window path's bound see [`window`]). Output positions are cut into tiles of
 //! [`tile_len`] positions, `tile = max(TILE_ELEMS / rows, 8·Cout/g, MIN_TILE)` (capped at the
 //! output size) with `rows = Cin/g · kD·kH·kW`, and the work items (sample, group, tile) run
 //! [`WAVE`] at a time in parallel. One running item holds `rows × tile` column elements
@@ -36,6 +43,7 @@ mod forward;
 mod geom;
 mod im2col;
 pub mod naive;
+pub mod window;
 
 pub use backward::{conv_backward_input, conv_backward_weight};
 pub use forward::conv_forward;
@@ -104,12 +112,12 @@ fn for_each_block<T: Float>(out: &mut [T], len: usize, f: impl Fn(usize, &mut [T
 /// a `cols` scratch of `col_len` elements (whose contents are left over from earlier items:
 /// `f` must overwrite what it reads) and its own `result` buffer of `result_len` elements; then
 /// `collect(item, result)` in item order on the calling thread.
-fn for_each_item<T: Float>(
-    items: &[Item],
+fn for_each_item<T: Float, I: Sync>(
+    items: &[I],
     col_len: usize,
     result_len: usize,
-    f: impl Fn(&Item, &mut [T], &mut [T]) + Sync,
-    mut collect: impl FnMut(&Item, &[T]),
+    f: impl Fn(&I, &mut [T], &mut [T]) + Sync,
+    mut collect: impl FnMut(&I, &[T]),
 ) {
     let pool = ScratchPool::new(col_len);
     let mut results = vec![T::zero(); WAVE.min(items.len()) * result_len];
@@ -181,7 +189,7 @@ fn columns<T>(data: &[T], rows: usize, ld: usize, p0: usize, p1: usize) -> MatRe
 }
 
 /// `s[c] = Σ_b Σ_o g[b, c, o]` for `g [B, C, …]` with `channels = C`: the bias gradient. One task
-/// per channel, each summing samples then positions in order, in `f64` (rounded once).
+/// per channel, each adding its samples' [`lane_sum`]s in order, in `f64` (rounded once).
 pub fn channel_sums<T: Float>(g: &Tensor<T>, channels: usize) -> Tensor<T> {
     let batch = g.shape().first().copied().unwrap_or(0);
     if g.ndim() < 2 || g.shape()[1] != channels {
@@ -195,13 +203,30 @@ pub fn channel_sums<T: Float>(g: &Tensor<T>, channels: usize) -> Tensor<T> {
         .into_par_iter()
         .map(|c| {
             let total = (0..batch).fold(0.0, |acc, b| {
-                let row = &g.data()[(b * channels + c) * len..][..len];
-                row.iter().fold(acc, |a, &v| a + v.to_f64_exact())
+                acc + lane_sum(&g.data()[(b * channels + c) * len..][..len])
             });
             T::from_f64_lossy(total)
         })
         .collect();
     Tensor::new(&[channels], sums)
+}
+
+/// `Σ v` in `f64` over 8 interleaved lanes (lane `l` sums the `v[i]` with `i ≡ l mod 8` in
+/// order), then the lanes in order and the remainder: a fixed association that vectorises,
+/// where one running sum would wait on every addition.
+fn lane_sum<T: Float>(values: &[T]) -> f64 {
+    let mut lanes = [0.0_f64; 8];
+    let mut chunks = values.chunks_exact(8);
+    for chunk in &mut chunks {
+        for (lane, &v) in lanes.iter_mut().zip(chunk) {
+            *lane += v.to_f64_exact();
+        }
+    }
+    let rest = chunks
+        .remainder()
+        .iter()
+        .fold(0.0, |a, &v| a + v.to_f64_exact());
+    lanes.iter().fold(0.0, |a, &l| a + l) + rest
 }
 
 /// Adds `bias[c]` to every element of channel `c` of `y [B, C, …]`.

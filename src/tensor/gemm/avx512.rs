@@ -1,15 +1,69 @@
-//! AVX-512 micro-kernels: one `H × NR` tile of C from an `H × kc` panel of A and a `kc × NR`
-//! panel of B, with `H <= MR = 14` rows and `NR` = two zmm registers of columns.
+//! AVX-512 micro-kernels: one `H × NR` tile of C from an `H × kc` panel of A and `kc` rows of
+//! `NR` values of B, with `H <= MR = 14` rows and `NR` = two zmm registers of columns; and the
+//! dot-product kernel of `gemm_rows_t`.
 //!
 //! Each of the `H` rows keeps two accumulators, so a full tile holds 28 zmm accumulators plus two
 //! registers for the row of B; each step `p` loads the B row once and broadcasts each A value
 //! straight from memory into its two FMAs (`vfmadd231ps zmm, zmm, [a]{1to16}`). The `kc` products
 //! of a block are summed in the registers in order `p = 0, 1, ...`, starting from zero, and the
 //! block sum is then either stored or added to C, so an element's rounding never depends on which
-//! tile or thread computed it.
+//! tile or thread computed it. The rows of B come from a packed panel (`Packed`) or straight from
+//! the windows of a `Rows` operand (`Windows`); lanes past the tile's width are masked off in the
+//! loads as well as the stores, so a window may end right after its last column.
 
-use super::driver::Element;
+use super::driver::{Element, DOT_MI, DOT_NK};
 use std::arch::x86_64::*;
+
+/// Where row `p` of the B operand of a tile starts.
+trait RowSource<T>: Copy {
+    /// # Safety
+    /// `p` must be a row the caller of the tile kernel vouched for.
+    unsafe fn row(self, p: usize) -> *const T;
+}
+
+/// A packed panel: row `p` at `b + p·NR`.
+struct Packed<T> {
+    b: *const T,
+    nr: usize,
+}
+
+impl<T> Clone for Packed<T> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+
+impl<T> Copy for Packed<T> {}
+
+impl<T> RowSource<T> for Packed<T> {
+    #[inline(always)]
+    unsafe fn row(self, p: usize) -> *const T {
+        // SAFETY: forwarded from the caller.
+        unsafe { self.b.add(p * self.nr) }
+    }
+}
+
+/// Windows of one slice: row `p` at `src + offsets[p]`.
+struct Windows<T> {
+    src: *const T,
+    offsets: *const usize,
+}
+
+impl<T> Clone for Windows<T> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+
+impl<T> Copy for Windows<T> {}
+
+impl<T> RowSource<T> for Windows<T> {
+    #[inline(always)]
+    unsafe fn row(self, p: usize) -> *const T {
+        // SAFETY: forwarded from the caller (`offsets` holds at least `p + 1` entries).
+        unsafe { self.src.add(*self.offsets.add(p)) }
+    }
+}
 
 /// `f::<h>(args)` for a runtime `h` among the listed constants.
 macro_rules! dispatch {
@@ -24,10 +78,11 @@ macro_rules! dispatch {
 /// Generates a const-generic tile kernel for one element type, and the `Element` impl that
 /// dispatches a panel height `h` to it.
 macro_rules! kernel {
-    ($t:ty, $kc:expr, lanes = $l:expr, mask = $mask:ty, zero = $zero:ident, load = $load:ident,
+    ($t:ty, $kc:expr, lanes = $l:expr, mask = $mask:ty, zero = $zero:ident,
      set1 = $set1:ident, fmadd = $fmadd:ident, add = $add:ident, maskz_load = $mload:ident,
-     mask_store = $mstore:ident, vector = $v:ty, index = $idx:ty, permute2 = $perm:ident,
-     stages = [$($d:literal),*]) => {
+     mask_store = $mstore:ident, vector = $v:ty, index = $idx:ty,
+     permute2 = $perm:ident,
+     stages = [$($d:literal),*], folds = [$($f:literal),*]) => {
         /// One stage of the in-register `$l × $l` transpose: swaps bit `log2(D)` of the row
         /// index with the same bit of the lane index, i.e. rows `i` and `i + D` (bit clear in
         /// `i`) trade their off-diagonal lanes. The stages for `D = 1, 2, 4, ...` together
@@ -46,6 +101,32 @@ macro_rules! kernel {
                     r[i + D] = $perm(a, hi, b);
                 }
             }
+        }
+
+        /// One stage of [`lane_sums`]: the first `D` vectors absorb the next `D`, vector `i`
+        /// taking, lane by lane, the pairwise sums that [`swap_stage`] would have left in
+        /// vectors `i` and `i + D` (so that lane `l` keeps summing the vector it stood for).
+        #[target_feature(enable = "avx512f")]
+        #[inline]
+        fn fold_stage<const D: usize>(r: &mut [$v; $l]) {
+            let lo: [$idx; $l] = std::array::from_fn(|l| (if l & D == 0 { l } else { $l + l - D }) as $idx);
+            let hi: [$idx; $l] = std::array::from_fn(|l| (if l & D == 0 { l + D } else { $l + l }) as $idx);
+            // SAFETY: each index array is exactly one 64-byte vector.
+            let (lo, hi) = unsafe { (_mm512_loadu_si512(lo.as_ptr().cast()), _mm512_loadu_si512(hi.as_ptr().cast())) };
+            for i in 0..D {
+                let (a, b) = (r[i], r[i + D]);
+                r[i] = $add($perm(a, lo, b), $perm(a, hi, b));
+            }
+        }
+
+        /// Lane `l` of the result is the sum of the lanes of `v[l]`, added in a fixed tree
+        /// (`$l − 1` vector additions for all `$l` sums, where one horizontal sum per vector
+        /// would take `log2($l)` shuffles and additions each).
+        #[target_feature(enable = "avx512f")]
+        #[inline]
+        fn lane_sums(mut v: [$v; $l]) -> $v {
+            $(fold_stage::<$f>(&mut v);)*
+            v[0]
         }
 
         /// `dst[p * width + x] = src[x * ld + p]` for `p < kc`, `x < w`, and `0` for
@@ -85,28 +166,34 @@ macro_rules! kernel {
             }
         }
 
-        /// `c[i * ldc + j] (+)= Σ_p a[p * H + i] · b[p * NR + j]` for `i < H`, `j < w`.
+        /// `c[i * ldc + j] (+)= Σ_p a[p * H + i] · B[p][j]` for `i < H`, `j < w`, with row `p` of
+        /// B at `rows.row(p)`.
         ///
         /// # Safety
-        /// AVX-512F must be available; `a` must address `kc * H` values, `b` `kc * NR` values
-        /// aligned to 64 bytes, and `c` rows `0..H` of `w <= NR` writable values at stride `ldc`.
+        /// AVX-512F must be available; `a` must address `kc * H` values, every row `p < kc` of
+        /// `rows` `w <= NR` readable values, and `c` rows `0..H` of `w` writable values at stride
+        /// `ldc`.
+        #[allow(clippy::too_many_arguments)]
         #[target_feature(enable = "avx512f")]
         unsafe fn tile<const H: usize>(
             kc: usize,
             a: *const $t,
-            b: *const $t,
+            rows: impl RowSource<$t>,
             c: *mut $t,
             ldc: usize,
             w: usize,
             overwrite: bool,
         ) {
+            // Lanes past `w` are masked off: masked loads and stores never touch those addresses.
+            let m0 = ((1u32 << w.min($l)) - 1) as $mask;
+            let m1 = ((1u32 << w.saturating_sub($l)) - 1) as $mask;
             let mut acc = [[$zero(); 2]; H];
             for p in 0..kc {
-                // SAFETY: `p < kc`, so the B row `p` and the A column `p` are inside the panels
-                // the caller vouched for; B rows start on 64-byte boundaries (NR lanes each).
+                // SAFETY: `p < kc`, so the B row `p` and the A column `p` are inside the operands
+                // the caller vouched for, and only the first `w` lanes of the row are read.
                 unsafe {
-                    let bp = b.add(p * 2 * $l);
-                    let (b0, b1) = ($load(bp), $load(bp.add($l)));
+                    let bp = rows.row(p);
+                    let (b0, b1) = ($mload(m0, bp), $mload(m1, bp.add($l)));
                     let ap = a.add(p * H);
                     for (i, row) in acc.iter_mut().enumerate() {
                         let ai = $set1(*ap.add(i));
@@ -115,9 +202,6 @@ macro_rules! kernel {
                     }
                 }
             }
-            // Lanes past `w` are masked off: masked loads and stores never touch those addresses.
-            let m0 = ((1u32 << w.min($l)) - 1) as $mask;
-            let m1 = ((1u32 << w.saturating_sub($l)) - 1) as $mask;
             for (i, row) in acc.iter().enumerate() {
                 // SAFETY: row `i < H` of the C tile, with only the first `w` lanes enabled.
                 unsafe {
@@ -129,6 +213,61 @@ macro_rules! kernel {
                     }
                     $mstore(cp, m0, r0);
                     $mstore(cp.add($l), m1, r1);
+                }
+            }
+        }
+
+        /// `c[i * ldc + k] (+)= Σ_j a[i * lda + j] · src[offsets[k] + j]` for `i < MI`, `k < nk`,
+        /// `j < n`: each of the `MI × DOT_NK` sums runs lane-wise over `j` in one zmm register
+        /// (lane `l` sums the `j ≡ l` in order), then across its lanes by [`lane_sums`].
+        ///
+        /// # Safety
+        /// AVX-512F must be available; rows `0..MI` of `a` and every window `offsets[k]` must
+        /// address `n` readable values, and `c` rows `0..MI` of `nk <= DOT_NK` writable values
+        /// at stride `ldc`.
+        #[allow(clippy::too_many_arguments)]
+        #[target_feature(enable = "avx512f")]
+        unsafe fn dot_tile<const MI: usize>(
+            n: usize,
+            a: *const $t,
+            lda: usize,
+            src: *const $t,
+            offsets: &[usize; DOT_NK],
+            c: *mut $t,
+            ldc: usize,
+            nk: usize,
+            accumulate: bool,
+        ) {
+            let mut acc = [[$zero(); DOT_NK]; MI];
+            for j in (0..n).step_by($l) {
+                let m = ((1u32 << (n - j).min($l)) - 1) as $mask;
+                // SAFETY: lanes `j..min(j + L, n)` of rows the caller vouched for.
+                let av: [$v; MI] = std::array::from_fn(|i| unsafe { $mload(m, a.add(i * lda + j)) });
+                for (k, &off) in offsets.iter().enumerate() {
+                    // SAFETY: as above, for window `k`.
+                    let bv = unsafe { $mload(m, src.add(off + j)) };
+                    for (row, &ai) in acc.iter_mut().zip(&av) {
+                        row[k] = $fmadd(ai, bv, row[k]);
+                    }
+                }
+            }
+            // Accumulator `i·DOT_NK + k` is summed into `sums[i·DOT_NK + k]`, `$l` at a time.
+            let mut sums = [0.0 as $t; DOT_MI * DOT_NK];
+            for (g, group) in sums.chunks_exact_mut($l).enumerate() {
+                let v = std::array::from_fn(|l| {
+                    let (i, k) = ((g * $l + l) / DOT_NK, (g * $l + l) % DOT_NK);
+                    if i < MI { acc[i][k] } else { $zero() }
+                });
+                // SAFETY: `group` holds exactly `$l` values.
+                unsafe { $mstore(group.as_mut_ptr(), !0, lane_sums(v)) };
+            }
+            for (i, row) in sums.chunks_exact(DOT_NK).take(MI).enumerate() {
+                for (k, &sum) in row.iter().take(nk).enumerate() {
+                    // SAFETY: element `(i, k)`, `i < MI`, `k < nk`, of the caller's C block.
+                    unsafe {
+                        let cp = c.add(i * ldc + k);
+                        *cp = if accumulate { *cp + sum } else { sum };
+                    }
                 }
             }
         }
@@ -160,11 +299,46 @@ macro_rules! kernel {
                 w: usize,
                 overwrite: bool,
             ) {
+                let rows = Packed { b, nr: Self::NR };
                 // SAFETY: the caller upholds `tile`'s contract for height `h` (and has checked
                 // that the CPU has AVX-512F).
                 unsafe {
-                    dispatch!(h, tile, (kc, a, b, c, ldc, w, overwrite), 1 2 3 4 5 6 7 8 9 10 11 12 13 14)
+                    dispatch!(h, tile, (kc, a, rows, c, ldc, w, overwrite), 1 2 3 4 5 6 7 8 9 10 11 12 13 14)
                 }
+            }
+
+            unsafe fn micro_rows(
+                h: usize,
+                kc: usize,
+                a: *const Self,
+                src: *const Self,
+                offsets: *const usize,
+                c: *mut Self,
+                ldc: usize,
+                w: usize,
+                overwrite: bool,
+            ) {
+                let rows = Windows { src, offsets };
+                // SAFETY: as for `micro`.
+                unsafe {
+                    dispatch!(h, tile, (kc, a, rows, c, ldc, w, overwrite), 1 2 3 4 5 6 7 8 9 10 11 12 13 14)
+                }
+            }
+
+            unsafe fn dot(
+                mi: usize,
+                n: usize,
+                a: *const Self,
+                lda: usize,
+                src: *const Self,
+                offsets: &[usize; DOT_NK],
+                c: *mut Self,
+                ldc: usize,
+                nk: usize,
+                accumulate: bool,
+            ) {
+                // SAFETY: the caller upholds `dot_tile`'s contract for `mi` rows.
+                unsafe { dispatch!(mi, dot_tile, (n, a, lda, src, offsets, c, ldc, nk, accumulate), 1 2 3 4) }
             }
         }
     };
@@ -178,7 +352,6 @@ mod f32_kernel {
         lanes = 16,
         mask = __mmask16,
         zero = _mm512_setzero_ps,
-        load = _mm512_load_ps,
         set1 = _mm512_set1_ps,
         fmadd = _mm512_fmadd_ps,
         add = _mm512_add_ps,
@@ -187,7 +360,8 @@ mod f32_kernel {
         vector = __m512,
         index = i32,
         permute2 = _mm512_permutex2var_ps,
-        stages = [1, 2, 4, 8]
+        stages = [1, 2, 4, 8],
+        folds = [8, 4, 2, 1]
     );
 }
 
@@ -199,7 +373,6 @@ mod f64_kernel {
         lanes = 8,
         mask = __mmask8,
         zero = _mm512_setzero_pd,
-        load = _mm512_load_pd,
         set1 = _mm512_set1_pd,
         fmadd = _mm512_fmadd_pd,
         add = _mm512_add_pd,
@@ -208,6 +381,7 @@ mod f64_kernel {
         vector = __m512d,
         index = i64,
         permute2 = _mm512_permutex2var_pd,
-        stages = [1, 2, 4]
+        stages = [1, 2, 4],
+        folds = [4, 2, 1]
     );
 }

@@ -2,7 +2,8 @@
 //! `gemm` for the blocking scheme and the determinism argument).
 
 use super::pack::{pack_a, pack_b, Scratch, Slot};
-use super::MatRef;
+use super::{MatRef, Rows};
+use crate::tensor::parallel::SharedOut;
 use rayon::prelude::*;
 use std::ops::Range;
 
@@ -21,6 +22,12 @@ const MAX_TILE_PANELS: usize = 8;
 const MIN_TILE_PANELS: usize = 2;
 /// Below this many multiply-adds (`m·n·k`) everything runs on the calling thread.
 const PAR_MIN_WORK: usize = 1 << 21;
+/// Rows of A and windows of B per dot-product tile of `gemm_rows_t`: 4 × 4 zmm accumulators
+/// against 4 + 4 vector loads per step (4 × 6 spilled accumulators to the stack).
+pub(super) const DOT_MI: usize = 4;
+pub(super) const DOT_NK: usize = 4;
+/// Bytes of A's rows `gemm_rows_t` keeps in L1 at a time (half of the 48 KiB L1 here).
+const DOT_L1_BYTES: usize = 24 << 10;
 
 /// An element type with an AVX-512 micro-kernel (`f32` and `f64`; the trait is private to
 /// `gemm`, which keeps `pack::AlignedBuf`'s reinterpretation of bytes as elements sound).
@@ -65,22 +72,45 @@ pub(super) trait Element: Copy + Default + Send + Sync + 'static {
         w: usize,
         overwrite: bool,
     );
-}
 
-/// The output pointer, shared by tasks that each write a disjoint tile.
-#[derive(Clone, Copy)]
-struct SharedOut<T>(*mut T);
+    /// [`Element::micro`] with row `p` of B at `src + offsets[p]` instead of in a packed panel.
+    ///
+    /// # Safety
+    /// As for `micro`, except that `offsets` must hold `kc` entries and each row
+    /// `src + offsets[p]` must address `w` readable values (it needs no alignment).
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn micro_rows(
+        h: usize,
+        kc: usize,
+        a: *const Self,
+        src: *const Self,
+        offsets: *const usize,
+        c: *mut Self,
+        ldc: usize,
+        w: usize,
+        overwrite: bool,
+    );
 
-// SAFETY: tasks only write through the pointer to disjoint tiles of C (see `tiles`), and the
-// `&mut [T]` it came from stays borrowed until all tasks have joined.
-unsafe impl<T: Send> Send for SharedOut<T> {}
-// SAFETY: as above.
-unsafe impl<T: Send> Sync for SharedOut<T> {}
-
-impl<T> SharedOut<T> {
-    fn get(&self) -> *mut T {
-        self.0
-    }
+    /// `c[i * ldc + k] (+)= Σ_{j < n} a[i * lda + j] · src[offsets[k] + j]` for `i < mi`,
+    /// `k < nk` (`+=` if `accumulate`).
+    ///
+    /// # Safety
+    /// AVX-512F must be available, `1 <= mi <= DOT_MI`, `nk <= DOT_NK`; rows `0..mi` of `a`
+    /// and every window `src + offsets[k]` must address `n` readable values, and `c` rows
+    /// `0..mi` of `nk` writable values at stride `ldc`.
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn dot(
+        mi: usize,
+        n: usize,
+        a: *const Self,
+        lda: usize,
+        src: *const Self,
+        offsets: &[usize; DOT_NK],
+        c: *mut Self,
+        ldc: usize,
+        nk: usize,
+        accumulate: bool,
+    );
 }
 
 /// `c = a·b` (or `c += a·b`) with the blocked AVX-512 kernel.
@@ -98,7 +128,7 @@ pub(super) unsafe fn gemm<T: Element>(a: MatRef<T>, b: MatRef<T>, c: &mut [T], a
         c.fill(T::default());
     }
     let par = m * n * k >= PAR_MIN_WORK;
-    let out = SharedOut(c.as_mut_ptr());
+    let out = SharedOut::new(c);
     let (mut a_buf, mut b_buf) = (Scratch::take(Slot::A), Scratch::take(Slot::B));
     for ic in (0..m).step_by(MC) {
         let mc = MC.min(m - ic);
@@ -211,6 +241,108 @@ impl<T: Element> Step<'_, T> {
                         self.overwrite,
                     );
                 }
+            }
+        }
+    }
+}
+
+/// `c = a·B` with row `k` of B the window `b.src[b.offsets[k]..][..b.cols]`, on the calling
+/// thread: A is packed as in [`gemm`] and the kernel reads B's rows in place. The K loop runs
+/// in `KC` steps in order, as in `gemm`, so the rounding is the same kind.
+///
+/// # Safety
+/// The CPU must support AVX-512F, and the shapes must have been checked (`gemm::gemm_rows`):
+/// `a.cols == b.offsets.len()`, `c.len() == a.rows * b.cols`, every window inside `b.src`.
+#[target_feature(enable = "avx512f")]
+pub(super) unsafe fn gemm_rows<T: Element>(a: MatRef<T>, b: Rows<T>, c: &mut [T]) {
+    let (m, k, n) = (a.rows, a.cols, b.cols);
+    let (mr, nr) = (T::MR, T::NR);
+    let mut a_buf = Scratch::take(Slot::A);
+    for ic in (0..m).step_by(MC) {
+        let mc = MC.min(m - ic);
+        for pk in (0..k).step_by(KB) {
+            let kb = KB.min(k - pk);
+            let a_pack = a_buf.slice::<T>(mc * kb);
+            // SAFETY: AVX-512F is available (our contract).
+            unsafe { pack_a(a, (ic, mc), (pk, kb), a_pack, false) };
+            for p0 in (0..kb).step_by(T::KC) {
+                let kc = T::KC.min(kb - p0);
+                let a_step = &a_pack[p0 * mc..][..kc * mc];
+                let offsets = &b.offsets[pk + p0..][..kc];
+                for r in 0..n.div_ceil(nr) {
+                    let w = nr.min(n - r * nr);
+                    for q in 0..mc.div_ceil(mr) {
+                        let h = mr.min(mc - q * mr);
+                        let a_panel = &a_step[q * mr * kc..][..h * kc];
+                        // SAFETY: AVX-512F is available; `1 <= h <= MR`, `w <= NR`; each window
+                        // holds `b.cols >= r·NR + w` values (checked by the caller), so the
+                        // rows start `r·NR` into them address `w` values; C's rows
+                        // `ic + q·MR ..+h`, columns `r·NR ..+w` lie inside `c`.
+                        unsafe {
+                            T::micro_rows(
+                                h,
+                                kc,
+                                a_panel.as_ptr(),
+                                b.src.as_ptr().add(r * nr),
+                                offsets.as_ptr(),
+                                c.as_mut_ptr().add((ic + q * mr) * n + r * nr),
+                                n,
+                                w,
+                                pk + p0 == 0,
+                            )
+                        };
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// `c = a·Bᵀ` or `c += a·Bᵀ` (`a.rows × b.offsets.len()`) with row `k` of B the window
+/// `b.src[b.offsets[k]..][..b.cols]`, on the calling thread, in `DOT_MI × DOT_NK` dot-product
+/// tiles. `a` must be contiguous along its rows (`col_stride == 1`).
+///
+/// # Safety
+/// The CPU must support AVX-512F, and the shapes must have been checked (`gemm::gemm_rows_t`):
+/// `a.cols == b.cols`, `a.col_stride == 1`, `c.len() == a.rows * b.offsets.len()`, every
+/// window inside `b.src` and every row of `a` inside `a.data`.
+#[target_feature(enable = "avx512f")]
+pub(super) unsafe fn gemm_rows_t<T: Element>(
+    a: MatRef<T>,
+    b: Rows<T>,
+    c: &mut [T],
+    accumulate: bool,
+) {
+    let (m, n, k) = (a.rows, b.cols, b.offsets.len());
+    // Bands of A's rows small enough to stay in L1 while every window passes by them, each
+    // window staying in L1 across the band's tiles. (The blocking never changes a result: each
+    // element of C is one `dot` call.)
+    let band = (DOT_L1_BYTES / (n * std::mem::size_of::<T>()).max(1) / DOT_MI).max(1) * DOT_MI;
+    for band0 in (0..m).step_by(band) {
+        let band_end = (band0 + band).min(m);
+        for k0 in (0..k).step_by(DOT_NK) {
+            let nk = DOT_NK.min(k - k0);
+            // Missing windows of the last tile repeat its last one; their sums are not stored.
+            let offsets = std::array::from_fn(|j| b.offsets[k0 + j.min(nk - 1)]);
+            for i0 in (band0..band_end).step_by(DOT_MI) {
+                let mi = DOT_MI.min(band_end - i0);
+                // SAFETY: AVX-512F is available; `1 <= mi <= DOT_MI`, `nk <= DOT_NK`; rows
+                // `i0..i0 + mi` of `a` and the windows hold `n` values (checked by the caller);
+                // C's rows `i0 ..+mi`, columns `k0 ..+nk` lie inside `c`.
+                unsafe {
+                    T::dot(
+                        mi,
+                        n,
+                        a.data.as_ptr().add(i0 * a.row_stride),
+                        a.row_stride,
+                        b.src.as_ptr(),
+                        &offsets,
+                        c.as_mut_ptr().add(i0 * k + k0),
+                        k,
+                        nk,
+                        accumulate,
+                    )
+                };
             }
         }
     }

@@ -25,6 +25,13 @@
 //!
 //! Products under `m·n·k = 2^21` run entirely on the calling thread.
 //!
+//! **Window operands** ([`gemm_rows`], [`gemm_rows_t`]): a B whose row `k` is the window
+//! `src[offsets[k]..][..cols]` of one slice — the im2col matrix of a stride-1 convolution, read in
+//! place (`conv::window`). `gemm_rows` packs A as above and the micro-kernel loads each B row from
+//! its window instead of from a packed panel; `gemm_rows_t` (`A·Bᵀ`, the weight gradient) runs
+//! `4 × 6` dot products at a time, each summed lane-wise in one register and then across its
+//! lanes. Both run on the calling thread (their callers parallelise over tiles of the image).
+//!
 //! # Determinism
 //! Every element of C is computed by one micro-kernel call per `KC` step, and only one task ever
 //! owns a tile of C. Within a step the kernel sums `p = 0..kc` in order into a register that
@@ -82,10 +89,45 @@ impl<'a, T> MatRef<'a, T> {
     }
 }
 
+/// A `offsets.len() × cols` matrix whose row `k` is the window `src[offsets[k]..][..cols]` of
+/// one slice (windows may overlap).
+#[derive(Clone, Copy, Debug)]
+pub struct Rows<'a, T> {
+    pub src: &'a [T],
+    pub offsets: &'a [usize],
+    pub cols: usize,
+}
+
+impl<T: Copy> Rows<'_, T> {
+    /// The matrix written out, row-major.
+    fn to_vec(self) -> Vec<T> {
+        self.offsets
+            .iter()
+            .flat_map(|&o| self.src[o..o + self.cols].iter().copied())
+            .collect()
+    }
+
+    /// Panics, naming `op`, if a window runs past the end of `src`.
+    fn check(&self, op: &str) {
+        let last = self.offsets.iter().max().map_or(0, |&o| o + self.cols);
+        if last > self.src.len() {
+            panic!(
+                "{op}: a window ends at {last}, past the {} source values",
+                self.src.len()
+            );
+        }
+    }
+}
+
 /// Element types with a GEMM kernel.
 pub trait Gemm: Sized {
     /// `c = a·b`, or `c += a·b` if `accumulate`; `c` is row-major `a.rows × b.cols`.
     fn gemm(a: MatRef<Self>, b: MatRef<Self>, c: &mut [Self], accumulate: bool);
+    /// `c = a·b`, `c` row-major `a.rows × b.cols` (shapes already checked).
+    fn gemm_rows(a: MatRef<Self>, b: Rows<Self>, c: &mut [Self]);
+    /// `c = a·bᵀ` (or `c += a·bᵀ`), `c` row-major `a.rows × b.offsets.len()` (shapes already
+    /// checked).
+    fn gemm_rows_t(a: MatRef<Self>, b: Rows<Self>, c: &mut [Self], accumulate: bool);
 }
 
 /// `c = a·b` (or `c += a·b`), with `c` row-major and contiguous. Panics with both shapes if the
@@ -113,6 +155,67 @@ pub fn gemm<T: Float>(a: MatRef<T>, b: MatRef<T>, c: &mut [T], accumulate: bool)
     T::gemm(a, b, c, accumulate)
 }
 
+/// `c = a·b` for a window operand `b` (`c` row-major `a.rows × b.cols`), on the calling thread.
+/// Panics with both shapes if they disagree or a window runs past `b.src`.
+pub fn gemm_rows<T: Float>(a: MatRef<T>, b: Rows<T>, c: &mut [T]) {
+    if a.cols != b.offsets.len() || c.len() != a.rows * b.cols {
+        panic!(
+            "gemm_rows: cannot multiply {}x{} by {}x{} into {} elements",
+            a.rows,
+            a.cols,
+            b.offsets.len(),
+            b.cols,
+            c.len()
+        );
+    }
+    b.check("gemm_rows");
+    if a.rows == 0 || b.cols == 0 {
+        return;
+    }
+    if a.cols == 0 {
+        c.fill(T::zero());
+        return;
+    }
+    T::gemm_rows(a, b, c)
+}
+
+/// `c = a·bᵀ` (or `c += a·bᵀ` if `accumulate`) for a window operand `b` (`c` row-major
+/// `a.rows × b.offsets.len()`), on the calling thread. Panics with both shapes if they disagree
+/// or a window runs past `b.src`.
+pub fn gemm_rows_t<T: Float>(a: MatRef<T>, b: Rows<T>, c: &mut [T], accumulate: bool) {
+    if a.cols != b.cols || c.len() != a.rows * b.offsets.len() {
+        panic!(
+            "gemm_rows_t: cannot multiply {}x{} by ({}x{})ᵀ into {} elements",
+            a.rows,
+            a.cols,
+            b.offsets.len(),
+            b.cols,
+            c.len()
+        );
+    }
+    b.check("gemm_rows_t");
+    if a.rows == 0 || b.offsets.is_empty() {
+        return;
+    }
+    T::gemm_rows_t(a, b, c, accumulate)
+}
+
+/// `a` with contiguous rows (a copy unless it already is), for the dot-product kernel.
+#[cfg(target_arch = "x86_64")]
+fn contiguous_rows<'a, T: Copy>(a: MatRef<'a, T>, copy: &'a mut Vec<T>) -> MatRef<'a, T> {
+    let last_row_end = a
+        .rows
+        .checked_sub(1)
+        .map_or(0, |r| r * a.row_stride + a.cols);
+    if a.col_stride == 1 && last_row_end <= a.data.len() {
+        return a;
+    }
+    *copy = (0..a.rows * a.cols)
+        .map(|i| a.data[(i / a.cols) * a.row_stride + (i % a.cols) * a.col_stride])
+        .collect();
+    MatRef::row_major(copy, a.rows, a.cols)
+}
+
 macro_rules! impl_gemm {
     ($t:ty, $fallback:path) => {
         impl Gemm for $t {
@@ -123,6 +226,31 @@ macro_rules! impl_gemm {
                     return unsafe { driver::gemm(a, b, c, accumulate) };
                 }
                 $fallback(a, b, c, accumulate)
+            }
+
+            fn gemm_rows(a: MatRef<Self>, b: Rows<Self>, c: &mut [Self]) {
+                #[cfg(target_arch = "x86_64")]
+                if is_x86_feature_detected!("avx512f") {
+                    // SAFETY: AVX-512F was detected; `gemm::gemm_rows` checked the shapes.
+                    return unsafe { driver::gemm_rows(a, b, c) };
+                }
+                let b_mat = b.to_vec();
+                let k = b.offsets.len();
+                $fallback(a, MatRef::row_major(&b_mat, k, b.cols), c, false)
+            }
+
+            fn gemm_rows_t(a: MatRef<Self>, b: Rows<Self>, c: &mut [Self], accumulate: bool) {
+                #[cfg(target_arch = "x86_64")]
+                if is_x86_feature_detected!("avx512f") {
+                    let mut copy = Vec::new();
+                    let a = contiguous_rows(a, &mut copy);
+                    // SAFETY: AVX-512F was detected; `gemm::gemm_rows_t` checked the shapes and
+                    // `a`'s rows are contiguous and inside its data.
+                    return unsafe { driver::gemm_rows_t(a, b, c, accumulate) };
+                }
+                let b_mat = b.to_vec();
+                let k = b.offsets.len();
+                $fallback(a, MatRef::row_major(&b_mat, k, b.cols).t(), c, accumulate)
             }
         }
     };

@@ -1,7 +1,7 @@
 //! GEMM against a naive triple loop in f64, over awkward shapes and strides, and bit-for-bit
 //! determinism across thread counts.
 
-use super::{gemm, MatRef};
+use super::{gemm, gemm_rows, gemm_rows_t, MatRef, Rows};
 use crate::tensor::Float;
 
 /// Values in [-1, 1) with at most 24 significant bits (exact in f32), from a seeded LCG.
@@ -137,11 +137,22 @@ fn check<T: Float>(
     let mut c = c0.clone();
     gemm(a.view(), b.view(), &mut c, accumulate);
     let want = naive(a.view(), b.view(), &c0, accumulate);
+    let tol = tolerance::<T>(k, a.view(), b.view());
+    let label = format!("gemm {m}x{k}x{n} A {la:?} B {lb:?} accumulate {accumulate}");
+    assert_close(&label, &c, &want, tol);
+}
+
+/// The bound of [`check`] for a product of depth `k`.
+fn tolerance<T: Float>(k: usize, a: MatRef<T>, b: MatRef<T>) -> f64 {
     let rel = if T::NAME == "f32" { 1e-5 } else { 1e-13 };
-    let tol = rel * (k.max(1) as f64).sqrt() * max_abs(a.view()) * max_abs(b.view());
-    let (worst, at_index) = c
+    rel * (k.max(1) as f64).sqrt() * max_abs(a) * max_abs(b)
+}
+
+/// Asserts `|got − want| <= tol` everywhere, naming the worst element.
+fn assert_close<T: Float>(label: &str, got: &[T], want: &[f64], tol: f64) {
+    let (worst, at_index) = got
         .iter()
-        .zip(&want)
+        .zip(want)
         .map(|(got, want)| (got.to_f64_exact() - want).abs())
         .enumerate()
         .fold(
@@ -150,12 +161,12 @@ fn check<T: Float>(
         );
     assert!(
         worst <= tol,
-        "{} gemm {m}x{k}x{n} A {la:?} B {lb:?} accumulate {accumulate}: max error {worst:e} > \
-         {tol:e} at element {at_index} (got {}, want {}); first values got {:?} want {:?}",
+        "{} {label}: max error {worst:e} > {tol:e} at element {at_index} (got {}, want {}); \
+         first values got {:?} want {:?}",
         T::NAME,
-        c[at_index],
+        got[at_index],
         want[at_index],
-        &c[..c.len().min(4)],
+        &got[..got.len().min(4)],
         &want[..want.len().min(4)],
     );
 }
@@ -334,4 +345,100 @@ fn assert_deterministic<T: Float>() {
 fn bit_identical_across_thread_counts() {
     assert_deterministic::<f32>();
     assert_deterministic::<f64>();
+}
+
+/// A `k × n` window operand: windows at seeded, overlapping offsets into a source just long
+/// enough for the last of them (one window ends exactly at the end of the source).
+struct WindowOperand<T> {
+    src: Vec<T>,
+    offsets: Vec<usize>,
+    cols: usize,
+}
+
+impl<T: Float> WindowOperand<T> {
+    fn new(k: usize, n: usize, seed: u64) -> Self {
+        let len = n + 3 * k + 5;
+        let mut s = seed | 1;
+        let mut offsets: Vec<usize> = (0..k)
+            .map(|_| {
+                s = s.wrapping_mul(6364136223846793005).wrapping_add(1);
+                (s >> 33) as usize % (len - n + 1)
+            })
+            .collect();
+        offsets[k / 2] = len - n;
+        Self {
+            src: values(len, seed + 7),
+            offsets,
+            cols: n,
+        }
+    }
+
+    fn rows(&self) -> Rows<'_, T> {
+        Rows {
+            src: &self.src,
+            offsets: &self.offsets,
+            cols: self.cols,
+        }
+    }
+
+    /// The same matrix, written out row-major.
+    fn dense(&self) -> Operand<T> {
+        Operand {
+            data: self.rows().to_vec(),
+            rows: self.offsets.len(),
+            cols: self.cols,
+            layout: Layout::RowMajor,
+        }
+    }
+}
+
+/// `gemm_rows` (`A·B`) and `gemm_rows_t` (`A·Bᵀ`) against the naive product of the written-out
+/// windows, over the shapes of [`SHAPES`] and every layout of A, into an output holding old
+/// values (which must be overwritten, or for `gemm_rows_t` on every other shape kept and added
+/// to). Same tolerance as [`check`].
+fn check_rows<T: Float>() {
+    for (s, &(m, k, n)) in SHAPES.iter().enumerate() {
+        for (l, &la) in LAYOUTS.iter().enumerate() {
+            let seed = (100 * s + l) as u64;
+            let b = WindowOperand::<T>::new(k, n, seed);
+            let b_dense = b.dense();
+            let a = Operand::<T>::new(m, k, la, seed + 1);
+            let mut c = values::<T>(m * n, seed + 2);
+            gemm_rows(a.view(), b.rows(), &mut c);
+            let want = naive(a.view(), b_dense.view(), &[], false);
+            let tol = tolerance::<T>(k, a.view(), b_dense.view());
+            assert_close(&format!("gemm_rows {m}x{k}x{n} A {la:?}"), &c, &want, tol);
+
+            // A·Bᵀ with B the k × n windows: A is m × n, C is m × k, depth n.
+            let a = Operand::<T>::new(m, n, la, seed + 3);
+            let c0 = values::<T>(m * k, seed + 4);
+            let accumulate = s % 2 == 1;
+            let mut c = c0.clone();
+            gemm_rows_t(a.view(), b.rows(), &mut c, accumulate);
+            let want = naive(a.view(), b_dense.view().t(), &c0, accumulate);
+            let tol = tolerance::<T>(n, a.view(), b_dense.view());
+            let label = format!("gemm_rows_t {m}x{n}x{k} A {la:?} accumulate {accumulate}");
+            assert_close(&label, &c, &want, tol);
+        }
+    }
+}
+
+#[test]
+fn window_products_match_naive() {
+    check_rows::<f32>();
+    check_rows::<f64>();
+}
+
+#[test]
+#[should_panic(expected = "past the")]
+fn a_window_past_the_source_is_refused() {
+    let src = [1.0_f32; 10];
+    let a = [1.0_f32; 2];
+    let mut c = [0.0_f32; 4];
+    let b = Rows {
+        src: &src,
+        offsets: &[0, 7],
+        cols: 4,
+    };
+    gemm_rows(MatRef::row_major(&a, 1, 2), b, &mut c);
 }
