@@ -4,7 +4,7 @@
 //! `conv3d 16→16, 3×3×3, pad 1` on `1×16×48×64×128`.
 //!
 //! `cargo bench --bench conv` runs criterion (10 samples). With `DMIO_CONV_MS=1` it instead
-//! prints one `<case> <ms>` line per case (median of a few timed runs) and exits;
+//! prints one `<case> <ms>` line per case (median of 15 timed runs) and exits;
 //! `benches/torch_conv.py` parses those lines and times the same layers in PyTorch.
 
 use criterion::{criterion_group, BatchSize, Criterion};
@@ -78,11 +78,15 @@ fn run(case: &Case, (x, w, b, upstream): Inputs) {
     ));
 }
 
+/// Timed runs per case in the `DMIO_CONV_MS` mode (the median is printed): enough that a few
+/// runs slowed by the machine's other work do not move it.
+const TIMED_RUNS: usize = 15;
+
 fn print_ms() {
     for case in cases() {
         let mut make = inputs(&case);
         run(&case, make()); // warm-up
-        let mut times: Vec<f64> = (0..5)
+        let mut times: Vec<f64> = (0..TIMED_RUNS)
             .map(|_| {
                 let data = make();
                 let start = Instant::now();

@@ -3,8 +3,8 @@
 
 Runs `cargo bench --bench conv` with DMIO_CONV_MS=1 (which prints `<case> <ms>` lines), then
 times forward + backward (gradients of input, weight and bias) of the same f32 layers in torch,
-and prints case / ours ms / torch ms / ratio. Both sides report the median of 5 timed runs after
-one warm-up. Usage, from the repository root:
+and prints case / ours ms / torch ms / ratio. Both sides take the median of 15 timed runs after
+one warm-up, in each of 3 rounds, and the median over the rounds is printed. Usage, from the repository root:
 
     CARGO_TARGET_DIR=/work/target-conv .venv/bin/python benches/torch_conv.py
 """
@@ -21,6 +21,9 @@ import torch
 import torch.nn.functional as F
 
 ROOT = Path(__file__).resolve().parents[1]
+# Timed runs per case on each side (the medians are compared); as in benches/conv.rs.
+TIMED_RUNS = 15
+ROUNDS = 3
 
 # name -> (input shape, weight shape, op); must match `cases()` in benches/conv.rs.
 CASES = {
@@ -58,7 +61,7 @@ def torch_ms(x_shape, w_shape, op) -> float:
 
     run()
     times = []
-    for _ in range(5):
+    for _ in range(TIMED_RUNS):
         start = time.perf_counter()
         run()
         times.append((time.perf_counter() - start) * 1e3)
@@ -67,13 +70,24 @@ def torch_ms(x_shape, w_shape, op) -> float:
 
 def main() -> None:
     torch.set_num_threads(2)
-    mine = ours()
+    # Whole rounds (a fresh `cargo bench` process, then torch) repeated, medians over the rounds:
+    # on this machine one process can run 30 % slower than the next for the same work.
+    mine: dict[str, list[float]] = {name: [] for name in CASES}
+    theirs: dict[str, list[float]] = {name: [] for name in CASES}
+    for _ in range(ROUNDS):
+        for name, ms in ours().items():
+            mine[name].append(ms)
+        for name, (xs, ws, op) in CASES.items():
+            theirs[name].append(torch_ms(xs, ws, op))
     print(f"{'case':<34} {'ours ms':>9} {'torch ms':>9} {'ratio':>6}")
-    for name, (xs, ws, op) in CASES.items():
-        theirs = torch_ms(xs, ws, op)
-        a = mine.get(name, float("nan"))
-        print(f"{name:<34} {a:>9.1f} {theirs:>9.1f} {a / theirs:>6.2f}")
-    print(f"(torch {torch.__version__}, {torch.get_num_threads()} threads; ratio = ours / torch)")
+    for name in CASES:
+        a = statistics.median(mine[name]) if mine[name] else float("nan")
+        b = statistics.median(theirs[name])
+        print(f"{name:<34} {a:>9.1f} {b:>9.1f} {a / b:>6.2f}")
+    print(
+        f"(torch {torch.__version__}, {torch.get_num_threads()} threads; medians of {ROUNDS} rounds; "
+        "ratio = ours / torch)"
+    )
 
 
 if __name__ == "__main__":

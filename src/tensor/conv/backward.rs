@@ -3,8 +3,8 @@
 
 use super::im2col::{col2im, im2col, TileMap};
 use super::{
-    check_len, columns, conv_forward, for_each_block, for_each_item, items, tile_len, tiles,
-    weight_block, window, ConvGeom,
+    add_partials, check_len, columns, conv_forward, for_each_block, for_each_item, items, tile_len,
+    tiles, weight_block, window, ConvGeom,
 };
 use crate::tensor::gemm::{gemm, MatRef};
 use crate::tensor::{Float, Tensor};
@@ -136,13 +136,13 @@ pub fn conv_backward_weight<T: Float>(x: &Tensor<T>, gy: &Tensor<T>, geom: &Conv
             let gy_tile = columns(gy_block(item.blk), cog, nout, item.p0, item.p1);
             gemm(gy_tile, cols_t, partial, false);
         },
-        |item, partial| {
-            let gi = item.blk % geom.groups;
-            let sum_g = &mut total[gi * cog * rows..][..cog * rows];
-            sum_g
-                .iter_mut()
-                .zip(partial)
-                .for_each(|(d, &p)| *d += p.to_f64_exact());
+        |wave, partials| {
+            let parts: Vec<_> = wave
+                .iter()
+                .zip(partials.chunks(cog * rows))
+                .map(|(item, partial)| ((item.blk % geom.groups) * cog * rows, partial))
+                .collect();
+            add_partials(&mut total, &parts);
         },
     );
     gw.data_mut()

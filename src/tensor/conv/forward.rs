@@ -66,17 +66,19 @@ pub fn conv_forward<T: Float>(
             let cols = MatRef::row_major(&cols[..rows * n], rows, n);
             gemm(w_g, cols, &mut out[..cog * n], false);
         },
-        |item, out| {
-            let n = item.p1 - item.p0;
-            let y_blk = &mut y_data[item.blk * cog * nout..][..cog * nout];
-            for (co, (dst, src)) in y_blk
-                .chunks_exact_mut(nout)
-                .zip(out.chunks_exact(n))
-                .enumerate()
-            {
-                let bv = bias_of(item.blk, co);
-                let dst = &mut dst[item.p0..item.p1];
-                dst.iter_mut().zip(src).for_each(|(d, &s)| *d = s + bv);
+        |wave, outs| {
+            for (item, out) in wave.iter().zip(outs.chunks(cog * t)) {
+                let n = item.p1 - item.p0;
+                let y_blk = &mut y_data[item.blk * cog * nout..][..cog * nout];
+                for (co, (dst, src)) in y_blk
+                    .chunks_exact_mut(nout)
+                    .zip(out.chunks_exact(n))
+                    .enumerate()
+                {
+                    let bv = bias_of(item.blk, co);
+                    let dst = &mut dst[item.p0..item.p1];
+                    dst.iter_mut().zip(src).for_each(|(d, &s)| *d = s + bv);
+                }
             }
         },
     );

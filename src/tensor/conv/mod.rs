@@ -32,7 +32,7 @@
 //! kernel at stride 1 with no padding needs no columns at all: `X_col` is `x` itself.
 //!
 //! **Determinism.** Each task writes only its own output tile, partial or block; partials of the
-//! weight gradient are added in item order (samples, then tiles) by one thread; tile length and
+//! weight gradient are added in item order (samples, then tiles) into each element, in `f64`; tile length and
 //! wave size depend only on the shapes, never on the thread count. The input gradient of a
 //! stride-1 convolution is itself a convolution (of `gy` with the flipped, transposed weight), a
 //! gather; otherwise `col2im` adds each tile into the input, one task per input-channel plane —
@@ -50,6 +50,7 @@ pub use forward::conv_forward;
 pub use geom::{Conv2dArgs, Conv3dArgs, ConvArgs, ConvGeom};
 
 use super::gemm::MatRef;
+use super::parallel::CHUNK;
 use super::{Float, Tensor};
 use rayon::prelude::*;
 use std::sync::Mutex;
@@ -111,13 +112,14 @@ fn for_each_block<T: Float>(out: &mut [T], len: usize, f: impl Fn(usize, &mut [T
 /// Runs `f(item, cols, result)` for every item, [`WAVE`] items at a time in parallel, each with
 /// a `cols` scratch of `col_len` elements (whose contents are left over from earlier items:
 /// `f` must overwrite what it reads) and its own `result` buffer of `result_len` elements; then
-/// `collect(item, result)` in item order on the calling thread.
+/// `collect(wave, results)` on the calling thread, waves in order, with the wave's results one
+/// after the other in item order.
 fn for_each_item<T: Float, I: Sync>(
     items: &[I],
     col_len: usize,
     result_len: usize,
     f: impl Fn(&I, &mut [T], &mut [T]) + Sync,
-    mut collect: impl FnMut(&I, &[T]),
+    mut collect: impl FnMut(&[I], &[T]),
 ) {
     let pool = ScratchPool::new(col_len);
     let mut results = vec![T::zero(); WAVE.min(items.len()) * result_len];
@@ -127,10 +129,25 @@ fn for_each_item<T: Float, I: Sync>(
             .par_chunks_mut(result_len)
             .zip(wave)
             .for_each(|(res, item)| pool.with(|cols| f(item, cols, res)));
-        for (item, res) in wave.iter().zip(results.chunks(result_len)) {
-            collect(item, res);
-        }
+        collect(wave, results);
     }
+}
+
+/// Adds each `part` into `total[offset..]`, in `f64`, parts in the given order for every element
+/// (so the sums never depend on the thread count); parallel over chunks of `total`.
+fn add_partials<T: Float>(total: &mut [f64], parts: &[(usize, &[T])]) {
+    total
+        .par_chunks_mut(CHUNK)
+        .enumerate()
+        .for_each(|(c, chunk)| {
+            let (lo, hi) = (c * CHUNK, c * CHUNK + chunk.len());
+            for &(offset, part) in parts {
+                let (a, b) = (offset.max(lo), (offset + part.len()).min(hi));
+                for i in a..b {
+                    chunk[i - lo] += part[i - offset].to_f64_exact();
+                }
+            }
+        });
 }
 
 /// Column scratch buffers, one per rayon worker, reused across the items a worker runs. Which

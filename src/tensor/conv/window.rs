@@ -271,12 +271,11 @@ pub fn forward<T: Float>(
                     // `co` of block `blk`, plane `od`, row `oh`), and these positions belong to
                     // this tile alone (tiles partition every block's output); `y` stays borrowed
                     // by `out` until the parallel loop below has joined.
-                    unsafe {
-                        let dst = out.get().add(channel + oh * ow_n + tile.ow0);
-                        for (j, &v) in src.iter().enumerate() {
-                            *dst.add(j) = v + bv;
-                        }
-                    }
+                    let dst = unsafe {
+                        let start = out.get().add(channel + oh * ow_n + tile.ow0);
+                        std::slice::from_raw_parts_mut(start, src.len())
+                    };
+                    dst.iter_mut().zip(src).for_each(|(d, &v)| *d = v + bv);
                 }
             }
         }
@@ -334,13 +333,13 @@ pub fn backward_weight<T: Float>(x: &Tensor<T>, gy: &Tensor<T>, geom: &ConvGeom)
                 gemm_rows_t(gy_plane, lay.im2col(window, tile, od), partial, !first);
             }
         },
-        |tile, partial| {
-            let gi = tile.blk % geom.groups;
-            let sum_g = &mut total[gi * cog * k..][..cog * k];
-            sum_g
-                .iter_mut()
-                .zip(partial)
-                .for_each(|(d, &p)| *d += p.to_f64_exact());
+        |wave, partials| {
+            let parts: Vec<_> = wave
+                .iter()
+                .zip(partials.chunks(cog * k))
+                .map(|(tile, partial)| ((tile.blk % geom.groups) * cog * k, partial))
+                .collect();
+            super::add_partials(&mut total, &parts);
         },
     );
     Tensor::from_fn(&geom.w_shape(), |i| T::from_f64_lossy(total[i]))

@@ -7,7 +7,7 @@
 //! straight from memory into its two FMAs (`vfmadd231ps zmm, zmm, [a]{1to16}`). The `kc` products
 //! of a block are summed in the registers in order `p = 0, 1, ...`, starting from zero, and the
 //! block sum is then either stored or added to C, so an element's rounding never depends on which
-//! tile or thread computed it. The rows of B come from a packed panel (`Packed`) or straight from
+//! tile or thread computed it. The rows of B come from a packed panel (`Strided`) or straight from
 //! the windows of a `Rows` operand (`Windows`); lanes past the tile's width are masked off in the
 //! loads as well as the stores, so a window may end right after its last column.
 
@@ -21,25 +21,25 @@ trait RowSource<T>: Copy {
     unsafe fn row(self, p: usize) -> *const T;
 }
 
-/// A packed panel: row `p` at `b + p·NR`.
-struct Packed<T> {
-    b: *const T,
-    nr: usize,
+/// Rows at a fixed stride: row `p` at `base + p·stride` (a packed panel, or a strided operand).
+struct Strided<T> {
+    base: *const T,
+    stride: usize,
 }
 
-impl<T> Clone for Packed<T> {
+impl<T> Clone for Strided<T> {
     fn clone(&self) -> Self {
         *self
     }
 }
 
-impl<T> Copy for Packed<T> {}
+impl<T> Copy for Strided<T> {}
 
-impl<T> RowSource<T> for Packed<T> {
+impl<T> RowSource<T> for Strided<T> {
     #[inline(always)]
     unsafe fn row(self, p: usize) -> *const T {
         // SAFETY: forwarded from the caller.
-        unsafe { self.b.add(p * self.nr) }
+        unsafe { self.base.add(p * self.stride) }
     }
 }
 
@@ -129,15 +129,15 @@ macro_rules! kernel {
             v[0]
         }
 
-        /// `dst[p * width + x] = src[x * ld + p]` for `p < kc`, `x < w`, and `0` for
+        /// `dst[p * width + x] = rows.row(x)[p]` for `p < kc`, `x < w`, and `0` for
         /// `w <= x < width`: a transposing copy, `$l × $l` blocks at a time, each loaded as
         /// `$l` rows, transposed in registers and stored as `$l` rows.
         ///
         /// # Safety
-        /// AVX-512F must be available, `w >= 1`; `src` must address `kc` values at each of
-        /// `x * ld`, `x < w`, and `dst` `kc * width` writable values.
+        /// AVX-512F must be available, `w >= 1`; each row `x < w` must address `kc` values, and
+        /// `dst` `kc * width` writable values.
         #[target_feature(enable = "avx512f")]
-        unsafe fn transpose_pack(src: *const $t, ld: usize, kc: usize, w: usize, width: usize, dst: *mut $t) {
+        unsafe fn transpose_pack(rows: impl RowSource<$t>, kc: usize, w: usize, width: usize, dst: *mut $t) {
             let mask = |n: usize| ((1u32 << n) - 1) as $mask;
             for x0 in (0..width).step_by($l) {
                 let x_mask = mask($l.min(width - x0));
@@ -147,13 +147,14 @@ macro_rules! kernel {
                     // steps past `kc` are not stored: fixed trip counts keep `r` in registers.
                     for x in 0..$l.min(w.saturating_sub(x0)) {
                         // Rows are far apart, so fetch each one well ahead (a hint; never faults).
-                        let ahead = src.wrapping_add((x0 + x) * ld + p0 + 4 * $l);
+                        // SAFETY: row `x0 + x < w`.
+                        let ahead = unsafe { rows.row(x0 + x) }.wrapping_add(p0 + 4 * $l);
                         _mm_prefetch::<_MM_HINT_T0>(ahead.cast());
                     }
                     let r: [$v; $l] = std::array::from_fn(|x| {
                         let row_mask = if x0 + x < w { mask(steps) } else { 0 };
                         // SAFETY: row `min(x0 + x, w - 1) < w`, values `p0..p0 + steps` of it.
-                        unsafe { $mload(row_mask, src.add((x0 + x).min(w - 1) * ld + p0)) }
+                        unsafe { $mload(row_mask, rows.row((x0 + x).min(w - 1)).add(p0)) }
                     });
                     let mut r = r;
                     $(swap_stage::<$d>(&mut r);)*
@@ -285,8 +286,21 @@ macro_rules! kernel {
                 width: usize,
                 dst: *mut Self,
             ) {
+                let rows = Strided { base: src, stride: ld };
                 // SAFETY: forwarded from the caller.
-                unsafe { transpose_pack(src, ld, kc, w, width, dst) }
+                unsafe { transpose_pack(rows, kc, w, width, dst) }
+            }
+
+            unsafe fn pack_windows(
+                src: *const Self,
+                offsets: *const usize,
+                kc: usize,
+                w: usize,
+                width: usize,
+                dst: *mut Self,
+            ) {
+                // SAFETY: forwarded from the caller.
+                unsafe { transpose_pack(Windows { src, offsets }, kc, w, width, dst) }
             }
 
             unsafe fn micro(
@@ -299,7 +313,7 @@ macro_rules! kernel {
                 w: usize,
                 overwrite: bool,
             ) {
-                let rows = Packed { b, nr: Self::NR };
+                let rows = Strided { base: b, stride: Self::NR };
                 // SAFETY: the caller upholds `tile`'s contract for height `h` (and has checked
                 // that the CPU has AVX-512F).
                 unsafe {

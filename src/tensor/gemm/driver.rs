@@ -26,6 +26,8 @@ const PAR_MIN_WORK: usize = 1 << 21;
 /// against 4 + 4 vector loads per step (4 × 6 spilled accumulators to the stack).
 pub(super) const DOT_MI: usize = 4;
 pub(super) const DOT_NK: usize = 4;
+/// Fewest rows of A for which `gemm_rows_t` packs Bᵀ for the GEMM kernel.
+const PACKED_MIN_ROWS: usize = 32;
 /// Bytes of A's rows `gemm_rows_t` keeps in L1 at a time (half of the 48 KiB L1 here).
 const DOT_L1_BYTES: usize = 24 << 10;
 
@@ -48,6 +50,21 @@ pub(super) trait Element: Copy + Default + Send + Sync + 'static {
     unsafe fn pack_columns(
         src: *const Self,
         ld: usize,
+        kc: usize,
+        w: usize,
+        width: usize,
+        dst: *mut Self,
+    );
+
+    /// `dst[p * width + x] = src[offsets[x] + p]` for `p < kc`, `x < w`, and `0` for
+    /// `w <= x < width` (packing a panel of B from `w` windows, each contiguous along K).
+    ///
+    /// # Safety
+    /// AVX-512F must be available, `w >= 1`; `offsets` must hold `w` entries, each window
+    /// `src + offsets[x]` address `kc` values, and `dst` `kc * width` writable values.
+    unsafe fn pack_windows(
+        src: *const Self,
+        offsets: *const usize,
         kc: usize,
         w: usize,
         width: usize,
@@ -299,8 +316,11 @@ pub(super) unsafe fn gemm_rows<T: Element>(a: MatRef<T>, b: Rows<T>, c: &mut [T]
 }
 
 /// `c = a·Bᵀ` or `c += a·Bᵀ` (`a.rows × b.offsets.len()`) with row `k` of B the window
-/// `b.src[b.offsets[k]..][..b.cols]`, on the calling thread, in `DOT_MI × DOT_NK` dot-product
-/// tiles. `a` must be contiguous along its rows (`col_stride == 1`).
+/// `b.src[b.offsets[k]..][..b.cols]`, on the calling thread. With at least [`PACKED_MIN_ROWS`]
+/// rows of A, as [`gemm`]'s kernel with Bᵀ packed from the windows (each panel serves every row
+/// of A); with fewer, the packing would cost as much as the product, and `DOT_MI × DOT_NK`
+/// dot-product tiles read the windows in place. `a` must be contiguous along its rows
+/// (`col_stride == 1`).
 ///
 /// # Safety
 /// The CPU must support AVX-512F, and the shapes must have been checked (`gemm::gemm_rows_t`):
@@ -313,6 +333,83 @@ pub(super) unsafe fn gemm_rows_t<T: Element>(
     c: &mut [T],
     accumulate: bool,
 ) {
+    // SAFETY (both): forwarded from the caller.
+    unsafe {
+        if a.rows >= PACKED_MIN_ROWS {
+            gemm_rows_t_packed(a, b, c, accumulate)
+        } else {
+            gemm_rows_t_dot(a, b, c, accumulate)
+        }
+    }
+}
+
+/// [`gemm_rows_t`] through packed panels: the K loop (over `b.cols`) in `KC` steps in order, as
+/// in [`gemm`].
+///
+/// # Safety
+/// As for [`gemm_rows_t`].
+#[target_feature(enable = "avx512f")]
+unsafe fn gemm_rows_t_packed<T: Element>(a: MatRef<T>, b: Rows<T>, c: &mut [T], accumulate: bool) {
+    let (m, depth, n) = (a.rows, b.cols, b.offsets.len());
+    let (mr, nr) = (T::MR, T::NR);
+    let (mut a_buf, mut b_buf) = (Scratch::take(Slot::A), Scratch::take(Slot::B));
+    for ic in (0..m).step_by(MC) {
+        let mc = MC.min(m - ic);
+        for pk in (0..depth).step_by(KB) {
+            let kb = KB.min(depth - pk);
+            let a_pack = a_buf.slice::<T>(mc * kb);
+            // SAFETY: AVX-512F is available (our contract).
+            unsafe { pack_a(a, (ic, mc), (pk, kb), a_pack, false) };
+            for p0 in (0..kb).step_by(T::KC) {
+                let kc = T::KC.min(kb - p0);
+                let a_step = &a_pack[p0 * mc..][..kc * mc];
+                let panel = b_buf.slice::<T>(kc * nr);
+                for r in 0..n.div_ceil(nr) {
+                    let w = nr.min(n - r * nr);
+                    // SAFETY: AVX-512F is available; windows `r·NR ..+w` exist and each holds
+                    // `b.cols >= pk + p0 + kc` values (checked by the caller); the panel holds
+                    // `kc·NR` values and starts a 64-byte-aligned buffer.
+                    unsafe {
+                        T::pack_windows(
+                            b.src.as_ptr().add(pk + p0),
+                            b.offsets[r * nr..].as_ptr(),
+                            kc,
+                            w,
+                            nr,
+                            panel.as_mut_ptr(),
+                        )
+                    };
+                    for q in 0..mc.div_ceil(mr) {
+                        let h = mr.min(mc - q * mr);
+                        let a_panel = &a_step[q * mr * kc..][..h * kc];
+                        // SAFETY: AVX-512F is available; `1 <= h <= MR`, `w <= NR`; the panels
+                        // hold `kc·h` and `kc·NR` values (B's aligned); C's rows `ic + q·MR ..+h`,
+                        // columns `r·NR ..+w` lie inside `c`.
+                        unsafe {
+                            T::micro(
+                                h,
+                                kc,
+                                a_panel.as_ptr(),
+                                panel.as_ptr(),
+                                c.as_mut_ptr().add((ic + q * mr) * n + r * nr),
+                                n,
+                                w,
+                                !accumulate && pk + p0 == 0,
+                            )
+                        };
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// [`gemm_rows_t`] in dot-product tiles.
+///
+/// # Safety
+/// As for [`gemm_rows_t`].
+#[target_feature(enable = "avx512f")]
+unsafe fn gemm_rows_t_dot<T: Element>(a: MatRef<T>, b: Rows<T>, c: &mut [T], accumulate: bool) {
     let (m, n, k) = (a.rows, b.cols, b.offsets.len());
     // Bands of A's rows small enough to stay in L1 while every window passes by them, each
     // window staying in L1 across the band's tiles. (The blocking never changes a result: each
