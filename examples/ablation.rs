@@ -10,7 +10,8 @@
 //! A path ending in `state.safetensors` is read as a training state (its network is used).
 //!
 //! Writes `ablation.csv` (model, set, iters, EPE, bad-2) and `ablation.png` (EPE against N, one
-//! line per model, one panel per set) into `--out`, and prints the table as Markdown.
+//! line per model, one panel per set) into `--out`, and the table as Markdown (`ablation.md`, also
+//! printed).
 
 use dmio::data::{Photos, SceneGenerator, SceneParams};
 use dmio::dmio::model::Dmio;
@@ -71,7 +72,9 @@ fn main() -> Result<(), Box<dyn Error>> {
     std::fs::create_dir_all(&out)?;
     write_csv(&out.join("ablation.csv"), &rows)?;
     plot(&out.join("ablation.png"), &rows, &sets)?;
-    print!("{}", markdown(&rows, &sets));
+    let table = markdown(&rows, &sets);
+    std::fs::write(out.join("ablation.md"), &table)?;
+    print!("{table}");
     Ok(())
 }
 
@@ -97,9 +100,19 @@ fn validation_sets() -> Result<Vec<ValidationSet>, Box<dyn Error>> {
 fn write_csv(path: &Path, rows: &[Row]) -> std::io::Result<()> {
     let mut text = String::from("model,set,iters,epe,bad2\n");
     for r in rows {
-        text += &format!("{},{},{},{},{}\n", r.model, r.set, r.iters, r.epe, r.bad2);
+        let model = csv_field(&r.model);
+        text += &format!("{model},{},{},{},{}\n", r.set, r.iters, r.epe, r.bad2);
     }
     std::fs::write(path, text)
+}
+
+/// A CSV field, quoted (with inner quotes doubled) if it holds a comma, a quote or a newline.
+fn csv_field(text: &str) -> String {
+    if text.contains([',', '"', '\n']) {
+        format!("\"{}\"", text.replace('"', "\"\""))
+    } else {
+        text.to_string()
+    }
 }
 
 /// One row per model and set: EPE (bad-2 %) at each N.
