@@ -15,6 +15,7 @@ pub mod parallel;
 pub mod random;
 pub mod reduce;
 pub mod sampling;
+mod scratch;
 pub mod shape;
 pub mod zip;
 

@@ -28,7 +28,9 @@
 //! (≈ `TILE_ELEMS` = 2^18, 1 MiB in f32, for most layers), one buffer per rayon worker (plus one
 //! for any item a worker picks up while waiting inside a nested parallel GEMM). A wave also keeps
 //! its `WAVE` results (`Cout/g × tile` output tiles, or `Cout/g × rows` weight-gradient
-//! partials) until they are copied out in order. None of this grows with the image. A 1×1×1
+//! partials) until they are copied out in order. None of this grows with the image. These
+//! buffers are per-thread scratch kept between calls (`tensor::scratch`), so a thread holds the
+//! largest of each it has needed so far, and repeated calls take no fresh pages. A 1×1×1
 //! kernel at stride 1 with no padding needs no columns at all: `X_col` is `x` itself.
 //!
 //! **Determinism.** Each task writes only its own output tile, partial or block; partials of the
@@ -51,9 +53,9 @@ pub use geom::{Conv2dArgs, Conv3dArgs, ConvArgs, ConvGeom};
 
 use super::gemm::MatRef;
 use super::parallel::CHUNK;
+use super::scratch::{ScratchVec, Slot};
 use super::{Float, Tensor};
 use rayon::prelude::*;
-use std::sync::Mutex;
 
 /// Budget of im2col elements per tile (columns × rows).
 pub const TILE_ELEMS: usize = 1 << 18;
@@ -110,8 +112,9 @@ fn for_each_block<T: Float>(out: &mut [T], len: usize, f: impl Fn(usize, &mut [T
 }
 
 /// Runs `f(item, cols, result)` for every item, [`WAVE`] items at a time in parallel, each with
-/// a `cols` scratch of `col_len` elements (whose contents are left over from earlier items:
-/// `f` must overwrite what it reads) and its own `result` buffer of `result_len` elements; then
+/// a `cols` scratch of `col_len` elements and its own `result` buffer of `result_len` elements
+/// (both per-thread scratch whose contents are left over from earlier calls: `f` must overwrite
+/// what it reads of `cols`, and every element of `result` that `collect` reads); then
 /// `collect(wave, results)` on the calling thread, waves in order, with the wave's results one
 /// after the other in item order.
 fn for_each_item<T: Float, I: Sync>(
@@ -121,14 +124,13 @@ fn for_each_item<T: Float, I: Sync>(
     f: impl Fn(&I, &mut [T], &mut [T]) + Sync,
     mut collect: impl FnMut(&[I], &[T]),
 ) {
-    let pool = ScratchPool::new(col_len);
-    let mut results = vec![T::zero(); WAVE.min(items.len()) * result_len];
+    let mut results = ScratchVec::take(Slot::Results, WAVE.min(items.len()) * result_len);
     for wave in items.chunks(WAVE) {
-        let results = &mut results[..wave.len() * result_len];
+        let results = results.slice(wave.len() * result_len);
         results
             .par_chunks_mut(result_len)
             .zip(wave)
-            .for_each(|(res, item)| pool.with(|cols| f(item, cols, res)));
+            .for_each(|(res, item)| with_tile_scratch(col_len, |cols| f(item, cols, res)));
         collect(wave, results);
     }
 }
@@ -150,33 +152,11 @@ fn add_partials<T: Float>(total: &mut [f64], parts: &[(usize, &[T])]) {
         });
 }
 
-/// Column scratch buffers, one per rayon worker, reused across the items a worker runs. Which
-/// buffer an item gets never affects a result (every element read was written by that item).
-struct ScratchPool<T> {
-    len: usize,
-    slots: Vec<Mutex<Vec<T>>>,
-}
-
-impl<T: Float> ScratchPool<T> {
-    fn new(len: usize) -> Self {
-        let slots = (0..rayon::current_num_threads().max(1))
-            .map(|_| Mutex::new(Vec::new()))
-            .collect();
-        Self { len, slots }
-    }
-
-    /// Runs `f` with this worker's buffer, or with a fresh one if that buffer is in use (a worker
-    /// that picked up another item while waiting inside a nested parallel GEMM).
-    fn with(&self, f: impl FnOnce(&mut [T])) {
-        let slot = rayon::current_thread_index().unwrap_or(0) % self.slots.len();
-        match self.slots[slot].try_lock() {
-            Ok(mut buf) => {
-                buf.resize(self.len, T::zero());
-                f(&mut buf)
-            }
-            Err(_) => f(&mut vec![T::zero(); self.len]),
-        }
-    }
+/// Runs `f` with this thread's tile scratch of `len` elements (see [`ScratchVec`]: the contents
+/// are left over from earlier tiles, so `f` must overwrite what it reads, and which buffer a tile
+/// gets never affects a result).
+fn with_tile_scratch<T: Float>(len: usize, f: impl FnOnce(&mut [T])) {
+    f(ScratchVec::take(Slot::Tile, len).slice(len))
 }
 
 fn check_len<T: Float>(op: &str, what: &str, t: &Tensor<T>, expected: &[usize]) {

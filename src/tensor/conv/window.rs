@@ -280,10 +280,9 @@ pub fn forward<T: Float>(
             }
         }
     };
-    let pool = super::ScratchPool::new(scratch_len);
     tiles
         .par_iter()
-        .for_each(|tile| pool.with(|scratch| run(tile, scratch)));
+        .for_each(|tile| super::with_tile_scratch(scratch_len, |scratch| run(tile, scratch)));
     y
 }
 

@@ -1,7 +1,7 @@
 //! The blocked, parallel GEMM driver around the AVX-512 micro-kernels (see the module doc of
 //! `gemm` for the blocking scheme and the determinism argument).
 
-use super::pack::{pack_a, pack_b, Scratch, Slot};
+use super::pack::{a_panel, pack_a, pack_b, Scratch, Slot};
 use super::{MatRef, Rows};
 use crate::tensor::parallel::SharedOut;
 use rayon::prelude::*;
@@ -233,24 +233,24 @@ impl<T: Element> Step<'_, T> {
     /// # Safety
     /// AVX-512F must be available, and no other thread may access the tile's elements of C.
     unsafe fn run(&self, tile: &Tile) {
-        let (mr, nr, kc) = (T::MR, T::NR, self.kc);
+        let (nr, kc) = (T::NR, self.kc);
         for r in tile.cols.clone() {
             let b_panel = &self.b_pack[r * nr * kc..][..nr * kc];
             let w = nr.min(self.nc - r * nr);
             for q in tile.rows.clone() {
-                let h = mr.min(self.mc - q * mr);
-                let a_panel = &self.a_pack[q * mr * kc..][..h * kc];
-                let c_off = (self.corner.0 + q * mr) * self.ldc + self.corner.1 + r * nr;
+                let (first, h) = a_panel::<T>(self.mc, q);
+                let a_rows = &self.a_pack[first * kc..][..h * kc];
+                let c_off = (self.corner.0 + first) * self.ldc + self.corner.1 + r * nr;
                 // SAFETY: AVX-512F is available (our contract); `1 <= h <= MR`, `w <= NR`; the
                 // panels hold `kc * h` and `kc * NR` values, and the B panel starts a multiple of
                 // `kc * NR` elements (of 64 bytes) into a 64-byte-aligned buffer; rows
-                // `q·MR ..+h`, columns `r·NR ..+w` of the block lie inside C and in this tile.
+                // `first ..+h`, columns `r·NR ..+w` of the block lie inside C and in this tile.
                 unsafe {
                     let c = self.out.get().add(c_off);
                     T::micro(
                         h,
                         kc,
-                        a_panel.as_ptr(),
+                        a_rows.as_ptr(),
                         b_panel.as_ptr(),
                         c,
                         self.ldc,
@@ -289,20 +289,20 @@ pub(super) unsafe fn gemm_rows<T: Element>(a: MatRef<T>, b: Rows<T>, c: &mut [T]
                 for r in 0..n.div_ceil(nr) {
                     let w = nr.min(n - r * nr);
                     for q in 0..mc.div_ceil(mr) {
-                        let h = mr.min(mc - q * mr);
-                        let a_panel = &a_step[q * mr * kc..][..h * kc];
+                        let (first, h) = a_panel::<T>(mc, q);
+                        let a_rows = &a_step[first * kc..][..h * kc];
                         // SAFETY: AVX-512F is available; `1 <= h <= MR`, `w <= NR`; each window
                         // holds `b.cols >= r·NR + w` values (checked by the caller), so the
                         // rows start `r·NR` into them address `w` values; C's rows
-                        // `ic + q·MR ..+h`, columns `r·NR ..+w` lie inside `c`.
+                        // `ic + first ..+h`, columns `r·NR ..+w` lie inside `c`.
                         unsafe {
                             T::micro_rows(
                                 h,
                                 kc,
-                                a_panel.as_ptr(),
+                                a_rows.as_ptr(),
                                 b.src.as_ptr().add(r * nr),
                                 offsets.as_ptr(),
-                                c.as_mut_ptr().add((ic + q * mr) * n + r * nr),
+                                c.as_mut_ptr().add((ic + first) * n + r * nr),
                                 n,
                                 w,
                                 pk + p0 == 0,
@@ -380,18 +380,18 @@ unsafe fn gemm_rows_t_packed<T: Element>(a: MatRef<T>, b: Rows<T>, c: &mut [T], 
                         )
                     };
                     for q in 0..mc.div_ceil(mr) {
-                        let h = mr.min(mc - q * mr);
-                        let a_panel = &a_step[q * mr * kc..][..h * kc];
+                        let (first, h) = a_panel::<T>(mc, q);
+                        let a_rows = &a_step[first * kc..][..h * kc];
                         // SAFETY: AVX-512F is available; `1 <= h <= MR`, `w <= NR`; the panels
-                        // hold `kc·h` and `kc·NR` values (B's aligned); C's rows `ic + q·MR ..+h`,
+                        // hold `kc·h` and `kc·NR` values (B's aligned); C's rows `ic + first ..+h`,
                         // columns `r·NR ..+w` lie inside `c`.
                         unsafe {
                             T::micro(
                                 h,
                                 kc,
-                                a_panel.as_ptr(),
+                                a_rows.as_ptr(),
                                 panel.as_ptr(),
-                                c.as_mut_ptr().add((ic + q * mr) * n + r * nr),
+                                c.as_mut_ptr().add((ic + first) * n + r * nr),
                                 n,
                                 w,
                                 !accumulate && pk + p0 == 0,

@@ -170,8 +170,7 @@ unsafe fn pack_strip<T: Element>(
 }
 
 /// Packs rows `ic..ic + mc`, columns `pk..pk + kb` of A: for each `KC`-deep sub-block in order,
-/// its `MR`-row panels in order (the last one possibly shorter, with no padding), in parallel if
-/// `par`.
+/// its panels ([`a_panel`]) in order, with no padding, in parallel if `par`.
 ///
 /// # Safety
 /// AVX-512F must be available.
@@ -183,45 +182,58 @@ pub(super) unsafe fn pack_a<T: Element>(
     dst: &mut [T],
     par: bool,
 ) {
-    let panels: Vec<&mut [T]> = dst[..mc * kb]
-        .chunks_mut(T::KC * mc)
-        .flat_map(|sub| {
-            let kc = sub.len() / mc;
-            sub.chunks_mut(T::MR * kc)
-        })
-        .collect();
+    let mut panels: Vec<(usize, usize, &mut [T])> = Vec::new();
+    for (sub, block) in dst[..mc * kb].chunks_mut(T::KC * mc).enumerate() {
+        let kc = block.len() / mc;
+        let mut rest = block;
+        for q in 0..mc.div_ceil(T::MR) {
+            let (panel, tail) = rest.split_at_mut(a_panel::<T>(mc, q).1 * kc);
+            panels.push((sub, q, panel));
+            rest = tail;
+        }
+    }
     // SAFETY (both calls): AVX-512F is available (our contract).
-    let panel = |(i, dst): (usize, &mut [T])| unsafe { pack_a_panel(a, ic, pk, mc, i, dst) };
+    let panel = |(sub, q, dst): (usize, usize, &mut [T])| unsafe {
+        pack_a_panel(a, (ic, mc), pk + sub * T::KC, q, dst)
+    };
     if par {
-        panels.into_par_iter().enumerate().for_each(panel);
+        panels.into_par_iter().for_each(panel);
     } else {
-        panels.into_iter().enumerate().for_each(panel);
+        panels.into_iter().for_each(panel);
     }
 }
 
-/// Packs panel `i` of an A block (numbered across sub-blocks, as `pack_a` lays them out).
+/// Panel `q` of an `mc`-row block of A, as `(first row, height)`: the block is cut into
+/// `mc.div_ceil(MR)` panels whose heights differ by at most one (16 rows = 8 + 8, not 14 + 2: a
+/// short panel runs the micro-kernel at a fraction of its speed, since its few FMAs per loaded B
+/// row cannot hide the loads). The packed panel starts `first row · kc` into its sub-block.
+pub(super) fn a_panel<T: Element>(mc: usize, q: usize) -> (usize, usize) {
+    let panels = mc.div_ceil(T::MR);
+    let (base, extra) = (mc / panels, mc % panels);
+    (q * base + q.min(extra), base + usize::from(q < extra))
+}
+
+/// Packs panel `q` of the A block of rows `ic..ic + mc`, columns from `k0` (`dst.len() / h` of
+/// them).
 ///
 /// # Safety
 /// AVX-512F must be available.
 #[target_feature(enable = "avx512f")]
 unsafe fn pack_a_panel<T: Element>(
     a: MatRef<T>,
-    ic: usize,
-    pk: usize,
-    mc: usize,
-    i: usize,
+    (ic, mc): (usize, usize),
+    k0: usize,
+    q: usize,
     dst: &mut [T],
 ) {
-    let (mr, panels) = (T::MR, mc.div_ceil(T::MR));
-    let (sub, q) = (i / panels, i % panels);
-    let h = mr.min(mc - q * mr);
+    let (first, h) = a_panel::<T>(mc, q);
     let kc = dst.len() / h;
-    let off = (ic + q * mr) * a.row_stride + (pk + sub * T::KC) * a.col_stride;
+    let off = (ic + first) * a.row_stride + k0 * a.col_stride;
     let (s_k, s_x) = (a.col_stride, a.row_stride);
     // SAFETY: AVX-512F is available (our contract). A full panel gets a constant width.
     unsafe {
-        if h == mr {
-            pack_panel(a.data, off, s_k, s_x, kc, mr, mr, dst);
+        if h == T::MR {
+            pack_panel(a.data, off, s_k, s_x, kc, T::MR, T::MR, dst);
         } else {
             pack_panel(a.data, off, s_k, s_x, kc, h, h, dst);
         }
