@@ -348,7 +348,8 @@ fn window_tiles_match_naive() {
             },
             ..base.clone()
         },
-        // Planes and rows: 3-D, 40 channels per group (windows of few planes), two groups,
+        // Planes and rows: 3-D, 40 channels per group and 45 columns (windows of few planes
+        // and rows: 3 plane bands, 2 row bands), two groups,
         // batch 2, dilation 2 along D.
         Problem {
             dims: 3,
@@ -357,7 +358,7 @@ fn window_tiles_match_naive() {
             cin_g: 40,
             cout_g: 2,
             kernel: [3, 3, 3],
-            input: [9, 30, 21],
+            input: [9, 30, 45],
             args: ConvArgs {
                 padding: [2, 1, 0],
                 dilation: [2, 1, 1],

@@ -34,9 +34,9 @@ use rayon::prelude::*;
 /// Widest tile, in output columns.
 pub const MAX_TILE_COLS: usize = 256;
 /// Target positions per tile (`rows·row_len`), at least one row.
-pub const TILE_POSITIONS: usize = 512;
+pub const TILE_POSITIONS: usize = 2048;
 /// Budget of window elements per tile, at least one row of output.
-pub const WINDOW_ELEMS: usize = 1 << 17;
+pub const WINDOW_ELEMS: usize = 1 << 18;
 /// Fewest tiles a convolution is cut into when its output allows (for two threads to share).
 const MIN_TILES: usize = 8;
 
