@@ -1,5 +1,6 @@
 //! Convolution benchmarks, forward + backward (all three gradients) in f32 through the tape
-//! (the leaves and the upstream gradient are made outside the timed region):
+//! (the leaves and the upstream gradient are made, and everything a run made is freed, outside
+//! the timed region):
 //! a 2-D layer `conv2d 128→128, 3×3, pad 1` on `1×128×64×128` and a 3-D layer
 //! `conv3d 16→16, 3×3×3, pad 1` on `1×16×48×64×128`.
 //!
@@ -8,7 +9,7 @@
 //! `benches/torch_conv.py` parses those lines and times the same layers in PyTorch.
 
 use criterion::{criterion_group, BatchSize, Criterion};
-use dmio::autograd::{Tape, Var};
+use dmio::autograd::{Gradients, Tape, Var};
 use dmio::tensor::conv::ConvArgs;
 use dmio::tensor::random::{normal, rng};
 use dmio::tensor::Tensor;
@@ -66,8 +67,13 @@ fn inputs(case: &Case) -> impl FnMut() -> Inputs {
     move || (x.clone(), w.clone(), b.clone(), upstream.clone())
 }
 
-/// One forward + backward of `case` (all three gradients) through the tape.
-fn run(case: &Case, (x, w, b, upstream): Inputs) {
+/// What one run leaves to free: the tape with its leaves, the output and the gradients.
+type Leftovers = (Tape<f32>, Var<f32>, Gradients<f32>);
+
+/// One forward + backward of `case` (all three gradients) through the tape. Returns what it
+/// made, so that the timed runs free it after the clock stops, as `benches/torch_conv.py` frees
+/// its output and gradients outside the timed region.
+fn run(case: &Case, (x, w, b, upstream): Inputs) -> Leftovers {
     let tape = Tape::new();
     let (xv, wv, bv) = (tape.leaf(x), tape.leaf(w), tape.leaf(b));
     let y = (case.op)(&xv, &wv, &bv);
@@ -76,6 +82,7 @@ fn run(case: &Case, (x, w, b, upstream): Inputs) {
         grads.get(&xv).map(|t| t.len()),
         grads.get(&wv).map(|t| t.len()),
     ));
+    (tape, y, grads)
 }
 
 /// Timed runs per case in the `DMIO_CONV_MS` mode (the median is printed): enough that a few
@@ -90,8 +97,10 @@ fn print_ms() {
             .map(|_| {
                 let data = make();
                 let start = Instant::now();
-                run(&case, data);
-                start.elapsed().as_secs_f64() * 1e3
+                let leftovers = run(&case, data);
+                let ms = start.elapsed().as_secs_f64() * 1e3;
+                drop(leftovers);
+                ms
             })
             .collect();
         times.sort_by(f64::total_cmp);

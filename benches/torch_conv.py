@@ -54,17 +54,21 @@ def torch_ms(x_shape, w_shape, op) -> float:
     upstream = torch.full_like(op(x, w, b, padding=1), 1e-3)
 
     def run():
-        for t in (x, w, b):
-            t.grad = None
         y = op(x, w, b, padding=1)
         y.backward(upstream)
+        return y
 
     run()
     times = []
     for _ in range(TIMED_RUNS):
+        # The last run's gradients and output are freed outside the timed region (as
+        # benches/conv.rs frees what a run made after its clock stops).
+        for t in (x, w, b):
+            t.grad = None
         start = time.perf_counter()
-        run()
+        y = run()
         times.append((time.perf_counter() - start) * 1e3)
+        del y
     return statistics.median(times)
 
 
