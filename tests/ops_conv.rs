@@ -7,7 +7,7 @@ mod common;
 
 use common::assert_deterministic;
 use dmio::autograd::{Tape, Var};
-use dmio::tensor::conv::{naive, tile_len, window, ConvArgs, ConvGeom};
+use dmio::tensor::conv::{naive, tile_len, window, winograd, ConvArgs, ConvGeom};
 use dmio::tensor::random::{normal, rng};
 use dmio::tensor::Tensor;
 use proptest::prelude::*;
@@ -15,7 +15,7 @@ use proptest::prelude::*;
 op_case_tests!(dmio::check::cases::conv::cases;
     conv2d_3x3_pad1_bias, conv2d_stride2, conv2d_dilation2, conv2d_groups2, conv2d_depthwise,
     conv2d_1x1, conv3d_3x3x3_pad1, conv3d_stride2, conv_transpose2d_4x4_s2_p1,
-    conv_transpose2d_output_padding, conv_transpose3d_4x4x4_s2_p1,
+    conv_transpose2d_output_padding, conv_transpose3d_4x4x4_s2_p1, conv2d_3x3_winograd,
 );
 
 /// One random convolution: 2-D or 3-D, normal or transposed. Sizes of the first axis are unused
@@ -404,6 +404,77 @@ fn window_tiles_match_naive() {
     assert!(bands(&problems[1])[1] > 1, "rows {:?}", bands(&problems[1]));
 }
 
+/// Fixed problems of the Winograd path (`tensor::conv::winograd`: 3×3, stride 1, at least 64
+/// channels in and out), forward and all gradients in f64 against the naive loops (its input
+/// gradient is again such a convolution; the weight gradient takes the window path): partial
+/// tiles at odd output sizes, paddings 0, 1 and 2, several row and column bands, batch 2, and a
+/// 3-D convolution with a 1×3×3 kernel (planes convolved one by one).
+#[test]
+fn winograd_tiles_match_naive() {
+    let base = Problem {
+        dims: 2,
+        transposed: false,
+        batch: 1,
+        groups: 1,
+        cin_g: 64,
+        cout_g: 64,
+        kernel: [1, 3, 3],
+        input: [1; 3],
+        args: ConvArgs::new(),
+        seed: 13,
+    };
+    let pad_hw = |p: usize| ConvArgs {
+        padding: [0, p, p],
+        ..ConvArgs::new()
+    };
+    let problems = [
+        // 9×11 output: the last tile row and column are half outside; batch 2.
+        Problem {
+            batch: 2,
+            input: [1, 9, 11],
+            args: pad_hw(1),
+            ..base.clone()
+        },
+        // 4×268 output, no padding: 134 tile columns cut into 3 column bands.
+        Problem {
+            input: [1, 6, 270],
+            args: pad_hw(0),
+            ..base.clone()
+        },
+        // Padding 2 (the input gradient of the padding-0 case): 42×22 output, several row bands.
+        Problem {
+            cout_g: 80,
+            input: [1, 40, 20],
+            args: pad_hw(2),
+            ..base.clone()
+        },
+        // 3-D with a 1×3×3 kernel over 3 planes.
+        Problem {
+            dims: 3,
+            cin_g: 72,
+            input: [3, 5, 6],
+            args: pad_hw(1),
+            ..base.clone()
+        },
+    ];
+    for p in &problems {
+        let geom = p.geom();
+        assert!(
+            winograd::applies(&geom),
+            "{p:?} does not take the Winograd path"
+        );
+        let err = compare_with_naive(p);
+        assert!(err <= NAIVE_TOLERANCE, "error {err:.3e} for {p:?}");
+    }
+    let bands = |p: &Problem| winograd::bands(&p.geom());
+    assert!(
+        bands(&problems[1])[1] > 1,
+        "columns {:?}",
+        bands(&problems[1])
+    );
+    assert!(bands(&problems[2])[0] > 1, "rows {:?}", bands(&problems[2]));
+}
+
 #[test]
 fn deterministic_across_thread_counts() {
     let a2 = ConvArgs::<2>::new;
@@ -411,6 +482,11 @@ fn deterministic_across_thread_counts() {
     assert_deterministic(
         "conv2d 1x16x32x48 -> 16",
         &[&[1, 16, 32, 48], &[16, 16, 3, 3], &[16]],
+        |x| x[0].conv2d(&x[1], Some(&x[2]), a2().padding(1)),
+    );
+    assert_deterministic(
+        "conv2d 2x64x30x44 -> 64 (Winograd)",
+        &[&[2, 64, 30, 44], &[64, 64, 3, 3], &[64]],
         |x| x[0].conv2d(&x[1], Some(&x[2]), a2().padding(1)),
     );
     assert_deterministic(

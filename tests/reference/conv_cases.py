@@ -62,4 +62,10 @@ CASES: list[Case] = [
         [any_(1, 2, 2, 3, 3), any_(2, 2, 4, 4, 4), any_(2)],
         lambda x, w, b: F.conv_transpose3d(x, w, b, stride=2, padding=1),
     ),
+    # 64 channels in and out: the Winograd path of the Rust side, with partial 2x2 tiles.
+    case(
+        "conv2d_3x3_winograd",
+        [any_(1, 64, 3, 5), any_(64, 64, 3, 3), any_(64)],
+        lambda x, w, b: F.conv2d(x, w, b, padding=1),
+    ),
 ]

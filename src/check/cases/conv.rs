@@ -75,5 +75,12 @@ pub fn cases<T: Float>() -> Vec<OpCase<T>> {
             vec![any(&[1, 2, 2, 3, 3]), any(&[2, 2, 4, 4, 4]), any(&[2])],
             move |x| x[0].conv_transpose3d(&x[1], bias(x), a3().stride(2).padding(1)),
         ),
+        // 64 channels in and out: the Winograd path (`tensor::conv::winograd`), with partial
+        // 2×2 tiles at the bottom and right edges.
+        case(
+            "conv2d_3x3_winograd",
+            vec![any(&[1, 64, 3, 5]), any(&[64, 64, 3, 3]), any(&[64])],
+            move |x| x[0].conv2d(&x[1], bias(x), a2().padding(1)),
+        ),
     ]
 }

@@ -2,7 +2,8 @@
 
 use super::im2col::{im2col, TileMap};
 use super::{
-    check_len, for_each_block, for_each_item, items, tile_len, weight_block, window, ConvGeom,
+    check_len, for_each_block, for_each_item, items, tile_len, weight_block, window, winograd,
+    ConvGeom,
 };
 use crate::tensor::gemm::{gemm, MatRef};
 use crate::tensor::{Float, Tensor};
@@ -23,6 +24,9 @@ pub fn conv_forward<T: Float>(
     check_len("conv", "weight", w, &geom.w_shape());
     if let Some(b) = bias {
         check_len("conv", "bias", b, &[geom.cout]);
+    }
+    if winograd::applies(geom) {
+        return winograd::forward(x, w, bias, geom);
     }
     if window::applies(geom) {
         return window::forward(x, w, bias, geom);

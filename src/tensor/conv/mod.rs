@@ -17,6 +17,10 @@
 //! This is most of DMIO's convolutions and spares the `kD·kH·kW`-fold copy; the im2col tiles
 //! below serve every other stride.
 //!
+//! **3×3, stride 1, ≥ 64 channels** ([`winograd`]): the forward (and with it the input gradient,
+//! which is again such a convolution) runs Winograd's F(2×2, 3×3), 16 matrix products per 2×2
+//! output tile where the window path does 36; the weight gradient stays on the window path.
+//!
 //! A transposed convolution is the adjoint of a convolution, so its forward is
 //! [`conv_backward_input`], its input gradient is [`conv_forward`] and its weight gradient is
 //! [`conv_backward_weight`] with the roles of `x` and `gy` exchanged (see `autograd::ops::conv`).
@@ -46,6 +50,7 @@ mod geom;
 mod im2col;
 pub mod naive;
 pub mod window;
+pub mod winograd;
 
 pub use backward::{conv_backward_input, conv_backward_weight};
 pub use forward::conv_forward;
