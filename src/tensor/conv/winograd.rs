@@ -33,7 +33,7 @@
 //! one item, with one fixed sequence of operations.
 
 use super::{ConvGeom, Float, Tensor};
-use crate::tensor::gemm::{gemm, MatRef};
+use crate::tensor::gemm::{gemm_packed, MatRef, PackedA};
 use crate::tensor::parallel::SharedOut;
 use rayon::prelude::*;
 
@@ -289,8 +289,13 @@ pub fn forward<T: Float>(
     bias: Option<&Tensor<T>>,
     geom: &ConvGeom,
 ) -> Tensor<T> {
-    let u = transform_weight(w.data(), geom);
     let (cin, cout) = (geom.cin, geom.cout);
+    let u = transform_weight(w.data(), geom);
+    // Each `U_ξ` is the left operand of one product per item: packed once for all of them.
+    let u: Vec<PackedA<T>> = u
+        .par_chunks_exact(cout * cin)
+        .map(|u_xi| PackedA::new(MatRef::row_major(u_xi, cout, cin)))
+        .collect();
     let mut y = Tensor::<T>::zeros(&geom.y_shape());
     let out = SharedOut::new(y.data_mut());
     let work = items(geom);
@@ -304,8 +309,8 @@ pub fn forward<T: Float>(
             let (m, rows) = rest.split_at_mut(XI * cout * tiles);
             transform_input(x.data(), geom, item, v, rows);
             for xi in 0..XI {
-                gemm(
-                    MatRef::row_major(&u[xi * cout * cin..][..cout * cin], cout, cin),
+                gemm_packed(
+                    &u[xi],
                     MatRef::row_major(&v[xi * cin * tiles..][..cin * tiles], cin, tiles),
                     &mut m[xi * cout * tiles..][..cout * tiles],
                     false,

@@ -136,9 +136,78 @@ pub(super) trait Element: Copy + Default + Send + Sync + 'static {
 /// The CPU must support AVX-512F.
 #[target_feature(enable = "avx512f")]
 pub(super) unsafe fn gemm<T: Element>(a: MatRef<T>, b: MatRef<T>, c: &mut [T], accumulate: bool) {
-    let (m, k, n) = (a.rows, a.cols, b.cols);
+    // SAFETY: AVX-512F is available (our contract).
+    unsafe { gemm_from(LeftOperand::Matrix(a), b, c, accumulate) }
+}
+
+/// `c = a·b` (or `c += a·b`) for an `a` packed beforehand by [`pack_whole_a`].
+///
+/// # Safety
+/// The CPU must support AVX-512F, and `a` must come from `pack_whole_a` (with this element
+/// type's blocking).
+#[target_feature(enable = "avx512f")]
+pub(super) unsafe fn gemm_packed<T: Element>(
+    a: &PackedBlocks<T>,
+    b: MatRef<T>,
+    c: &mut [T],
+    accumulate: bool,
+) {
+    // SAFETY: AVX-512F is available and `a` was packed for this blocking (our contract).
+    unsafe { gemm_from(LeftOperand::Packed(a), b, c, accumulate) }
+}
+
+/// A whole `rows × cols` matrix in the packed layout of the left operand of [`gemm`]: its
+/// `MC × KB` blocks, row blocks outer, each as `pack_a` writes it.
+pub(super) struct PackedBlocks<T> {
+    pub(super) rows: usize,
+    pub(super) cols: usize,
+    blocks: Vec<Vec<T>>,
+}
+
+/// Packs all of `a` once, as [`gemm`] packs it on every call.
+///
+/// # Safety
+/// The CPU must support AVX-512F.
+#[target_feature(enable = "avx512f")]
+pub(super) unsafe fn pack_whole_a<T: Element>(a: MatRef<T>) -> PackedBlocks<T> {
+    let mut blocks = Vec::new();
+    for ic in (0..a.rows).step_by(MC) {
+        let mc = MC.min(a.rows - ic);
+        for pk in (0..a.cols).step_by(KB) {
+            let kb = KB.min(a.cols - pk);
+            let mut block = vec![T::default(); mc * kb];
+            // SAFETY: AVX-512F is available (our contract).
+            unsafe { pack_a(a, (ic, mc), (pk, kb), &mut block, false) };
+            blocks.push(block);
+        }
+    }
+    PackedBlocks {
+        rows: a.rows,
+        cols: a.cols,
+        blocks,
+    }
+}
+
+/// The left operand of a product: packed per call, or once beforehand.
+#[derive(Clone, Copy)]
+enum LeftOperand<'a, T> {
+    Matrix(MatRef<'a, T>),
+    Packed(&'a PackedBlocks<T>),
+}
+
+/// The blocked product of [`gemm`] and [`gemm_packed`].
+///
+/// # Safety
+/// The CPU must support AVX-512F; a packed `a` must come from `pack_whole_a`.
+#[target_feature(enable = "avx512f")]
+unsafe fn gemm_from<T: Element>(a: LeftOperand<T>, b: MatRef<T>, c: &mut [T], accumulate: bool) {
+    let (m, k) = match a {
+        LeftOperand::Matrix(a) => (a.rows, a.cols),
+        LeftOperand::Packed(a) => (a.rows, a.cols),
+    };
+    let n = b.cols;
     assert!(
-        a.cols == b.rows && c.len() == m * n,
+        k == b.rows && c.len() == m * n,
         "gemm: operand shapes disagree"
     );
     if k == 0 && !accumulate {
@@ -147,13 +216,26 @@ pub(super) unsafe fn gemm<T: Element>(a: MatRef<T>, b: MatRef<T>, c: &mut [T], a
     let par = m * n * k >= PAR_MIN_WORK;
     let out = SharedOut::new(c);
     let (mut a_buf, mut b_buf) = (Scratch::take(Slot::A), Scratch::take(Slot::B));
+    let mut packed_blocks = match a {
+        LeftOperand::Packed(a) => Some(a.blocks.iter()),
+        LeftOperand::Matrix(_) => None,
+    };
     for ic in (0..m).step_by(MC) {
         let mc = MC.min(m - ic);
         for pk in (0..k).step_by(KB) {
             let kb = KB.min(k - pk);
-            let a_pack = a_buf.slice::<T>(mc * kb);
-            // SAFETY: AVX-512F is available (our contract).
-            unsafe { pack_a(a, (ic, mc), (pk, kb), a_pack, par) };
+            let a_pack: &[T] = match a {
+                LeftOperand::Matrix(a) => {
+                    let a_pack = a_buf.slice::<T>(mc * kb);
+                    // SAFETY: AVX-512F is available (our contract).
+                    unsafe { pack_a(a, (ic, mc), (pk, kb), a_pack, par) };
+                    a_pack
+                }
+                LeftOperand::Packed(_) => packed_blocks
+                    .as_mut()
+                    .and_then(Iterator::next)
+                    .expect("gemm: one packed block per block of A"),
+            };
             for jc in (0..n).step_by(NC) {
                 let nc = NC.min(n - jc);
                 let tiles = tiles::<T>(mc, nc);

@@ -25,6 +25,10 @@
 //!
 //! Products under `m·n·k = 2^21` run entirely on the calling thread.
 //!
+//! **Packed left operands** ([`PackedA`], [`gemm_packed`]): a matrix that is the left operand of
+//! many products (a Winograd convolution's transformed weights, once per tile band) is packed
+//! once into the blocks above; the products then only pack B.
+//!
 //! **Window operands** ([`gemm_rows`], [`gemm_rows_t`]): a B whose row `k` is the window
 //! `src[offsets[k]..][..cols]` of one slice — the im2col matrix of a stride-1 convolution, read in
 //! place (`conv::window`). `gemm_rows` packs A as above and the micro-kernel loads each B row from
@@ -119,8 +123,39 @@ impl<T: Copy> Rows<'_, T> {
     }
 }
 
+/// A matrix packed once as the left operand of many products ([`gemm_packed`]): what [`gemm`]
+/// packs again on every call. Products with it are bit-identical to `gemm` with the matrix.
+pub struct PackedA<T> {
+    rows: usize,
+    cols: usize,
+    packed: Packed<T>,
+}
+
+/// The kernel's packed blocks, or a row-major copy for the fallback.
+enum Packed<T> {
+    #[cfg(target_arch = "x86_64")]
+    Blocks(driver::PackedBlocks<T>),
+    RowMajor(Vec<T>),
+}
+
+impl<T: Float> PackedA<T> {
+    /// Packs `a`.
+    pub fn new(a: MatRef<T>) -> Self {
+        T::pack_a(a)
+    }
+
+    /// Rows and columns of the matrix.
+    pub fn shape(&self) -> (usize, usize) {
+        (self.rows, self.cols)
+    }
+}
+
 /// Element types with a GEMM kernel.
 pub trait Gemm: Sized {
+    /// `a` packed for [`Gemm::gemm_packed`].
+    fn pack_a(a: MatRef<Self>) -> PackedA<Self>;
+    /// `c = a·b`, or `c += a·b` if `accumulate` (shapes already checked).
+    fn gemm_packed(a: &PackedA<Self>, b: MatRef<Self>, c: &mut [Self], accumulate: bool);
     /// `c = a·b`, or `c += a·b` if `accumulate`; `c` is row-major `a.rows × b.cols`.
     fn gemm(a: MatRef<Self>, b: MatRef<Self>, c: &mut [Self], accumulate: bool);
     /// `c = a·b`, `c` row-major `a.rows × b.cols` (shapes already checked).
@@ -153,6 +188,31 @@ pub fn gemm<T: Float>(a: MatRef<T>, b: MatRef<T>, c: &mut [T], accumulate: bool)
         return;
     }
     T::gemm(a, b, c, accumulate)
+}
+
+/// `c = a·b` (or `c += a·b`) for an `a` packed beforehand, with `c` row-major and contiguous;
+/// bit-identical to [`gemm`] with the matrix `a` was packed from. Panics with both shapes if the
+/// inner dimensions or the output length disagree.
+pub fn gemm_packed<T: Float>(a: &PackedA<T>, b: MatRef<T>, c: &mut [T], accumulate: bool) {
+    let (rows, cols) = a.shape();
+    if cols != b.rows || c.len() != rows * b.cols {
+        panic!(
+            "gemm_packed: cannot multiply {rows}x{cols} by {}x{} into {} elements",
+            b.rows,
+            b.cols,
+            c.len()
+        );
+    }
+    if rows == 0 || b.cols == 0 {
+        return;
+    }
+    if cols == 0 {
+        if !accumulate {
+            c.iter_mut().for_each(|v| *v = T::zero());
+        }
+        return;
+    }
+    T::gemm_packed(a, b, c, accumulate)
 }
 
 /// `c = a·b` for a window operand `b` (`c` row-major `a.rows × b.cols`), on the calling thread.
@@ -219,6 +279,41 @@ fn contiguous_rows<'a, T: Copy>(a: MatRef<'a, T>, copy: &'a mut Vec<T>) -> MatRe
 macro_rules! impl_gemm {
     ($t:ty, $fallback:path) => {
         impl Gemm for $t {
+            fn pack_a(a: MatRef<Self>) -> PackedA<Self> {
+                #[cfg(target_arch = "x86_64")]
+                if is_x86_feature_detected!("avx512f") {
+                    // SAFETY: AVX-512F was detected at run time.
+                    let blocks = unsafe { driver::pack_whole_a(a) };
+                    return PackedA {
+                        rows: a.rows,
+                        cols: a.cols,
+                        packed: Packed::Blocks(blocks),
+                    };
+                }
+                let copy = (0..a.rows * a.cols)
+                    .map(|i| a.data[(i / a.cols) * a.row_stride + (i % a.cols) * a.col_stride])
+                    .collect();
+                PackedA {
+                    rows: a.rows,
+                    cols: a.cols,
+                    packed: Packed::RowMajor(copy),
+                }
+            }
+
+            fn gemm_packed(a: &PackedA<Self>, b: MatRef<Self>, c: &mut [Self], accumulate: bool) {
+                match &a.packed {
+                    #[cfg(target_arch = "x86_64")]
+                    // SAFETY: the blocks were packed by the AVX-512 path, so it was detected.
+                    Packed::Blocks(blocks) => unsafe {
+                        driver::gemm_packed(blocks, b, c, accumulate)
+                    },
+                    Packed::RowMajor(copy) => {
+                        let a_mat = MatRef::row_major(copy, a.rows, a.cols);
+                        $fallback(a_mat, b, c, accumulate)
+                    }
+                }
+            }
+
             fn gemm(a: MatRef<Self>, b: MatRef<Self>, c: &mut [Self], accumulate: bool) {
                 #[cfg(target_arch = "x86_64")]
                 if is_x86_feature_detected!("avx512f") {

@@ -442,3 +442,36 @@ fn a_window_past_the_source_is_refused() {
     };
     gemm_rows(MatRef::row_major(&a, 1, 2), b, &mut c);
 }
+
+/// A packed left operand gives the bits `gemm` gives with the matrix it was packed from, over
+/// layouts of A, both element types, overwrite and accumulate, and shapes with several `MC` row
+/// blocks and several `KB` blocks of K (500 > 448 rows, 2100 > 2048 columns).
+fn check_packed<T: Float>() {
+    for (m, k, n) in [(1, 1, 1), (13, 37, 70), (500, 2100, 40), (16, 128, 256)] {
+        for (i, layout) in LAYOUTS.into_iter().enumerate() {
+            let a = Operand::<T>::new(m, k, layout, 11 + i as u64);
+            let b = Operand::<T>::new(k, n, Layout::RowMajor, 12);
+            let packed = super::PackedA::new(a.view());
+            for accumulate in [false, true] {
+                let c0 = values::<T>(m * n, 13);
+                let (mut want, mut got) = (c0.clone(), c0);
+                gemm(a.view(), b.view(), &mut want, accumulate);
+                super::gemm_packed(&packed, b.view(), &mut got, accumulate);
+                let same = want
+                    .iter()
+                    .zip(&got)
+                    .all(|(w, g)| w.to_f64_exact().to_bits() == g.to_f64_exact().to_bits());
+                assert!(
+                    same,
+                    "{m}x{k}x{n}, A {layout:?}, accumulate {accumulate}: bits differ"
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn packed_left_operand_gives_the_same_bits() {
+    check_packed::<f32>();
+    check_packed::<f64>();
+}
