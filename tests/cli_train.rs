@@ -131,4 +131,26 @@ fn misuse_of_resume_and_out_is_refused() {
         .unwrap();
     assert_eq!(bad_crop.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&bad_crop.stderr).contains("multiples of 32"));
+
+    // The options of a fine-tuning stage: checked, and not for a resumed run.
+    let refused = |extra: &[&str], needle: &str| {
+        let out = fresh(&root.path().join("c"), extra);
+        let msg = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{extra:?}: {msg}");
+        assert!(msg.contains(needle) && !msg.contains("panicked"), "{msg}");
+        assert!(!root.path().join("c/state.safetensors").exists());
+    };
+    refused(&["--background-depth", "1.5"], "--background-depth 1.5");
+    refused(&["--shape-radius", "0.5", "0.2"], "--shape-radius 0.5 0.2");
+    let absent = root.path().join("absent.safetensors");
+    refused(&["--init", absent.to_str().unwrap()], "--init");
+    let init_on_resume = dmio()
+        .arg("--resume")
+        .arg(&dir)
+        .arg("--init")
+        .arg(dir.join("model.safetensors"))
+        .output()
+        .unwrap();
+    assert_eq!(init_on_resume.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&init_on_resume.stderr).contains("--init"));
 }

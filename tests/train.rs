@@ -244,3 +244,59 @@ fn the_training_mode_is_a_setting_of_the_run() {
     let err = Trainer::new(baseline).err().expect("teacher-forced igev");
     assert!(err.to_string().contains("no bridge"), "{err}");
 }
+
+/// A fine-tuning stage (`init`): the network starts from the given model file's weights (not
+/// the seeded ones), a file of another config is refused, and the stage's settings — its scene
+/// layout and where it started — survive a checkpoint. Settings written before these fields
+/// existed read back as the default layout and a seeded start.
+#[test]
+fn a_fine_tuning_stage_starts_from_the_given_weights() {
+    use dmio::dmio::model::Dmio;
+    use dmio::train::args::SceneLayout;
+    let dir = tempfile::tempdir().unwrap();
+    let mut first = Trainer::new(args()).unwrap();
+    go(&mut first, dir.path(), Some(2)).unwrap();
+    let weights = dir.path().join("model.safetensors");
+    let stage_args = TrainArgs {
+        seed: 12,
+        init: Some(weights.clone()),
+        scenes: SceneLayout {
+            background_depth: 1.0,
+            shape_radius: (0.1, 0.7),
+        },
+        ..args()
+    };
+    let stage = Trainer::new(stage_args.clone()).unwrap();
+    let expected = Dmio::<f32>::load(&weights, None).unwrap();
+    let start = bits(&stage);
+    assert_eq!(start.len(), expected.state_dict().len());
+    for ((name, got), (key, want)) in start.iter().zip(&expected.state_dict()) {
+        let want: Vec<u32> = want.data().iter().map(|v| v.to_bits()).collect();
+        assert!(name == key && *got == want, "{name} is not the file's");
+    }
+    assert_ne!(
+        start,
+        bits(
+            &Trainer::new(TrainArgs {
+                init: None,
+                ..stage_args.clone()
+            })
+            .unwrap()
+        )
+    );
+
+    let other = TrainArgs {
+        iters: 3,
+        ..stage_args.clone()
+    };
+    let err = Trainer::new(other).err().expect("a config that differs");
+    assert!(err.to_string().contains("config differs"), "{err}");
+
+    let back = TrainArgs::from_json(&stage_args.to_json()).unwrap();
+    assert_eq!(back, stage_args);
+    let mut old = args().to_json();
+    let fields = old.as_object_mut().unwrap();
+    fields.remove("scenes");
+    fields.remove("init");
+    assert_eq!(TrainArgs::from_json(&old).unwrap(), args());
+}

@@ -2,7 +2,7 @@
 //! validation, checkpoints every K steps and on Ctrl-C, and `--resume`.
 
 use super::common::CliError;
-use crate::data::{Photos, SceneGenerator, SceneParams};
+use crate::data::{Photos, SceneGenerator};
 use crate::train::args::{parse_training, DataSpec, TrainArgs};
 use crate::train::run::{run as run_loop, Event, Outcome, RunOptions, ValidationSet};
 use crate::train::source::{BatchSource, DatasetSource, ProceduralSource};
@@ -52,6 +52,17 @@ pub struct TrainCliArgs {
     /// Re-project each inference state onto the bridge (spec §15.4); stored in the checkpoint.
     #[arg(long)]
     pub reproject: bool,
+    /// Procedural scenes: the background's centre disparity lies in this lowest fraction of the
+    /// disparity range (default 0.5; 1: anywhere, so near surfaces can fill the view).
+    #[arg(long, value_name = "F")]
+    pub background_depth: Option<f64>,
+    /// Procedural scenes: shape radii as fractions of the crop height (default 0.06 0.4).
+    #[arg(long, num_args = 2, value_names = ["LO", "HI"])]
+    pub shape_radius: Option<Vec<f64>>,
+    /// Start from these weights (a dmio model file of the same config) instead of a seeded
+    /// initialisation: a fine-tuning stage after another run, with its own schedule and optimiser.
+    #[arg(long, value_name = "WEIGHTS")]
+    pub init: Option<PathBuf>,
     /// Output folder (created; must not hold a run already).
     #[arg(long, required_unless_present = "resume")]
     pub out: Option<PathBuf>,
@@ -108,6 +119,11 @@ impl TrainCliArgs {
             None => None,
         };
         a.reproject = self.reproject.then_some(true);
+        a.scenes.background_depth = self.background_depth.unwrap_or(a.scenes.background_depth);
+        if let Some(r) = &self.shape_radius {
+            a.scenes.shape_radius = (r[0], r[1]);
+        }
+        a.init = self.init.clone();
         if a.seed == VALIDATION_SEED {
             return Err(CliError::input(format!(
                 "--seed {VALIDATION_SEED} is the validation scenes' seed"
@@ -131,6 +147,9 @@ impl TrainCliArgs {
             ("--seed", self.seed.is_some()),
             ("--training-mode", self.training_mode.is_some()),
             ("--reproject", self.reproject),
+            ("--background-depth", self.background_depth.is_some()),
+            ("--shape-radius", self.shape_radius.is_some()),
+            ("--init", self.init.is_some()),
         ];
         match given.iter().find(|(_, g)| *g) {
             Some((name, _)) => Err(CliError::input(format!(
@@ -148,14 +167,11 @@ fn train_error(e: TrainError) -> CliError {
     }
 }
 
-/// The scenes of training and validation at the run's crop size, with the bundled photographs.
-fn scene_generator(crop: (usize, usize)) -> Result<SceneGenerator, CliError> {
+/// The scenes of training and validation at the run's crop size and scene layout, with the
+/// bundled photographs.
+fn scene_generator(settings: &TrainArgs) -> Result<SceneGenerator, CliError> {
     let photos = Photos::bundled().map_err(|e| CliError::Failed(e.to_string()))?;
-    let params = SceneParams {
-        height: crop.0,
-        width: crop.1,
-        ..SceneParams::default()
-    };
+    let params = settings.scenes.params(settings.crop.0, settings.crop.1);
     SceneGenerator::new(params, photos).map_err(|e| CliError::input(e.to_string()))
 }
 
@@ -200,10 +216,10 @@ pub fn run(args: &TrainCliArgs) -> Result<(), CliError> {
         }
     };
     let settings = trainer.args.clone();
-    let generator = scene_generator(settings.crop)?;
+    let generator = scene_generator(&settings)?;
     let source: Box<dyn BatchSource> = match &settings.data {
         DataSpec::Procedural => Box::new(ProceduralSource {
-            generator: scene_generator(settings.crop)?,
+            generator: scene_generator(&settings)?,
             seed: settings.seed,
             batch: settings.batch,
         }),

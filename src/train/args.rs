@@ -1,6 +1,7 @@
 //! What defines a training run: every setting that reaches the numbers, kept with each checkpoint
 //! so that a resumed run continues the same run.
 
+use crate::data::SceneParams;
 use crate::dmio::config::TrainingMode;
 use serde_json::{json, Value};
 use std::path::PathBuf;
@@ -38,6 +39,47 @@ pub struct TrainArgs {
     pub training: Option<TrainingMode>,
     /// Spec §15.4's re-projection at inference (and validation); `None`: the preset's.
     pub reproject: Option<bool>,
+    /// How near and how large the surfaces of the procedural scenes are (training and the
+    /// procedural validation scenes; unused for a dataset).
+    pub scenes: SceneLayout,
+    /// Weights (a `dmio` model file) the network starts from instead of the seeded
+    /// initialisation: a fine-tuning stage after another run. Their config must be the one the
+    /// settings give. Kept with the run for the record; a resumed run reads its own weights.
+    pub init: Option<PathBuf>,
+}
+
+/// The two settings of the procedural scenes that a run may change (the rest are the defaults of
+/// [`SceneParams`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SceneLayout {
+    /// [`SceneParams::background_depth`]: the background's centre disparity lies in this lowest
+    /// fraction of the disparity range (1: anywhere, near surfaces filling the view included).
+    pub background_depth: f64,
+    /// [`SceneParams::shape_radius`]: shape radii as fractions of the crop height.
+    pub shape_radius: (f64, f64),
+}
+
+impl Default for SceneLayout {
+    fn default() -> Self {
+        let p = SceneParams::default();
+        Self {
+            background_depth: p.background_depth,
+            shape_radius: p.shape_radius,
+        }
+    }
+}
+
+impl SceneLayout {
+    /// The scene parameters of a `height × width` crop with this layout.
+    pub fn params(&self, height: usize, width: usize) -> SceneParams {
+        SceneParams {
+            height,
+            width,
+            background_depth: self.background_depth,
+            shape_radius: self.shape_radius,
+            ..SceneParams::default()
+        }
+    }
 }
 
 impl TrainArgs {
@@ -56,6 +98,8 @@ impl TrainArgs {
             clip: 1.0,
             training: None,
             reproject: None,
+            scenes: SceneLayout::default(),
+            init: None,
         }
     }
 
@@ -75,6 +119,16 @@ impl TrainArgs {
         }
         if !(self.lr.is_finite() && self.lr > 0.0) {
             return Err(format!("--lr {}: must be a positive number", self.lr));
+        }
+        let depth = self.scenes.background_depth;
+        if !(0.0..=1.0).contains(&depth) {
+            return Err(format!("--background-depth {depth}: must lie in [0, 1]"));
+        }
+        let (lo, hi) = self.scenes.shape_radius;
+        if !(lo.is_finite() && hi.is_finite() && 0.0 < lo && lo <= hi) {
+            return Err(format!(
+                "--shape-radius {lo} {hi}: must be a range 0 < LO <= HI"
+            ));
         }
         Ok(())
     }
@@ -100,6 +154,11 @@ impl TrainArgs {
             "clip": self.clip,
             "training": self.training.map(training_name),
             "reproject": self.reproject,
+            "scenes": {
+                "background_depth": self.scenes.background_depth,
+                "shape_radius": [self.scenes.shape_radius.0, self.scenes.shape_radius.1],
+            },
+            "init": self.init.as_ref().map(|p| p.display().to_string()),
         })
     }
 
@@ -155,8 +214,25 @@ impl TrainArgs {
                 None => None,
             },
             reproject: value.get("reproject").and_then(Value::as_bool),
+            // Also optional (older checkpoints): the default scenes, a seeded start.
+            scenes: match value.get("scenes") {
+                Some(scenes) => scene_layout(scenes)?,
+                None => SceneLayout::default(),
+            },
+            init: value.get("init").and_then(Value::as_str).map(PathBuf::from),
         })
     }
+}
+
+/// Reads the `scenes` object of [`TrainArgs::to_json`].
+fn scene_layout(value: &Value) -> Result<SceneLayout, String> {
+    let bad = || "training settings: bad `scenes`".to_string();
+    let radius = value["shape_radius"].as_array().filter(|r| r.len() == 2);
+    let radius = radius.and_then(|r| Some((r[0].as_f64()?, r[1].as_f64()?)));
+    Ok(SceneLayout {
+        background_depth: value["background_depth"].as_f64().ok_or_else(bad)?,
+        shape_radius: radius.ok_or_else(bad)?,
+    })
 }
 
 /// The command-line and JSON name of a training mode.

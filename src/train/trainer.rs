@@ -14,6 +14,7 @@ use crate::layers::schedule::OneCycle;
 use crate::layers::Module;
 use crate::tensor::random::{derive_seed, rng};
 use crate::tensor::Tensor;
+use std::path::Path;
 
 /// The stream of the bridge times `t_k` (spec §15.3), one generator per step.
 const TIMES_STREAM: u64 = 0x7431;
@@ -43,7 +44,7 @@ pub struct Trainer {
 }
 
 impl Trainer {
-    /// A fresh run: weights initialised from `args.seed`.
+    /// A fresh run: weights initialised from `args.seed`, or read from `args.init`.
     pub fn new(args: TrainArgs) -> Result<Self, TrainError> {
         args.validate().map_err(TrainError::Settings)?;
         let mut config =
@@ -59,7 +60,10 @@ impl Trainer {
             config.training = mode;
         }
         config.reproject = args.reproject.unwrap_or(config.reproject);
-        let net = Dmio::new(config, args.seed);
+        let net = match &args.init {
+            Some(path) => initial_weights(path, &config)?,
+            None => Dmio::new(config, args.seed),
+        };
         Ok(Self::resume(net, args, 0))
     }
 
@@ -142,6 +146,21 @@ impl Trainer {
             grad_norm,
         })
     }
+}
+
+/// The weights of a fine-tuning stage: the model file at `path`, whose config must be `config`
+/// (the one the run's settings give), so that the stage trains the network it says it trains.
+fn initial_weights(path: &Path, config: &Config) -> Result<Dmio<f32>, TrainError> {
+    let shown = path.display();
+    let net = Dmio::<f32>::load(path, None)
+        .map_err(|e| TrainError::Settings(format!("--init: {}", e.0)))?;
+    if &net.config != config {
+        return Err(TrainError::Settings(format!(
+            "--init {shown}: its network config differs from the one the settings give \
+             (preset, --iters, --training-mode, --reproject)"
+        )));
+    }
+    Ok(net)
 }
 
 /// Mean `|pred − gt|` over the pixels that count in the loss (spec §17.1); 0 when none do.
