@@ -7,7 +7,7 @@ state_dict names are the originals'.
 
 Run directly, this script also writes `tests/fixtures/layers/mobilenet_trunk_names.json`: the
 state_dict names (in order) and shapes of the full-width trunk (without `num_batches_tracked`)
-and its parameter count, which `tests/layers_blocks.rs` compares with ours:
+and its parameter count, which `tests/all/layers_blocks.rs` compares with ours:
 
     .venv/bin/python tests/reference/layers_blocks.py [--check]
 """

@@ -2,7 +2,7 @@
 //!
 //! The training BatchNorm cases create fresh running statistics on every call, so the in-place
 //! update is invisible to finite differences; its values are checked separately against torch
-//! (tests/ops_norm_pool.rs, fixture `tests/fixtures/norm/batchnorm_running.safetensors`).
+//! (tests/all/ops_norm_pool.rs, fixture `tests/fixtures/norm/batchnorm_running.safetensors`).
 
 use super::{case, input, Domain, OpCase};
 use crate::tensor::norm_pool::norm::RunningStats;

@@ -128,7 +128,7 @@ pub fn cases<T: Float>() -> Vec<LayerCase<T>> {
 /// finite-difference check over its 7,440 parameters takes about 20 s per seed and the f64
 /// rounding noise of a 20-layer network reaches its 1e-7 tolerance. Each of its blocks is a case
 /// of its own; this assembly is compared with torch (output, input and every parameter
-/// gradient) by `tests/layers_blocks.rs`.
+/// gradient) by `tests/all/layers_blocks.rs`.
 pub fn trunk_case<T: Float>() -> LayerCase<T> {
     layer_case(
         "mobilenet_trunk",

@@ -4,7 +4,7 @@
 //! against torch's, the names and shapes the spec's checkpoint tables give, the twice-registered
 //! norm of a residual block, and BatchNorm's running statistics in train and eval mode.
 
-mod common;
+use crate::common;
 
 use dmio::autograd::Tape;
 use dmio::check::default_fixture_dir;

@@ -2,7 +2,7 @@
 //! torch, plus bit-identical results for one and two threads on instances large enough to take
 //! the parallel paths.
 
-mod common;
+use crate::common;
 
 use common::{assert_deterministic, forward_backward_bits};
 

@@ -2,7 +2,7 @@
 //! and against torch; BatchNorm's running-statistics update against torch; bit-identical results
 //! on 1 and 2 threads.
 
-mod common;
+use crate::common;
 
 use dmio::autograd::{Tape, Var};
 use dmio::check::default_fixture_dir;

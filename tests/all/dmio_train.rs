@@ -3,7 +3,7 @@
 //! differences in f64, and DMIO with its additions at their zero initialisation reproduces
 //! IGEV's first iteration.
 
-mod common;
+use crate::common;
 
 use common::with_threads;
 use dmio::autograd::{zero_grad, Param, Tape};

@@ -1,7 +1,7 @@
 //! The parallel ops give the same bits with 1 and 2 threads and on every run. Sizes are chosen so
 //! that every parallel path (chunks of `parallel::CHUNK` elements, GEMM blocks) is taken.
 
-mod common;
+use crate::common;
 
 use common::assert_deterministic;
 

@@ -11,7 +11,7 @@ use dmio::layers::Module;
 use dmio::tensor::Tensor;
 use std::collections::BTreeMap;
 
-/// The mirror's tolerance (tests/mirror.rs): max error relative to the tensor's largest
+/// The mirror's tolerance (tests/all/mirror.rs): max error relative to the tensor's largest
 /// magnitude. f32 rounding through ~60 layers stays near 1e-5; 1e-4 leaves room for the geometry
 /// lookup's sampling (worst 8.4e-5 in the training fixture).
 const TOL: f64 = 1e-4;

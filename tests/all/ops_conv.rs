@@ -3,7 +3,7 @@
 //! geometries, forward and all three gradients in f64; and bit-identical results on 1 and 2
 //! threads.
 
-mod common;
+use crate::common;
 
 use common::assert_deterministic;
 use dmio::autograd::{Tape, Var};

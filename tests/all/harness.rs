@@ -1,6 +1,6 @@
 //! The verification harness itself must be able to fail.
 
-mod common;
+use crate::common;
 
 use dmio::autograd::Var;
 use dmio::check::cases::{all_cases, Domain, Input, OpCase};

@@ -1,7 +1,5 @@
 //! The foundation ops (`check::cases::basic`): each against finite differences and against torch.
 
-mod common;
-
 use dmio::autograd::Tape;
 use dmio::tensor::Tensor;
 

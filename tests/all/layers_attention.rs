@@ -4,8 +4,6 @@
 //! and 2 threads; plus their identity start (spec §18.5), the spatial equivariance of the channel
 //! attention, and the state_dict names and shapes at full width (spec §20.6).
 
-mod common;
-
 use dmio::autograd::Tape;
 use dmio::check::layer_cases::randomize;
 use dmio::layers::agent_attention::AgentAttention;

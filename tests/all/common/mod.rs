@@ -1,7 +1,5 @@
 //! Helpers shared by the integration tests.
 
-#![allow(dead_code)] // each test binary uses a different subset
-
 use dmio::autograd::{Tape, Var};
 use dmio::check::cases::{all_cases, OpCase};
 use dmio::check::default_fixture_dir;

@@ -2,7 +2,7 @@
 //! `check::cases::loss`), and their edge cases: an empty mask, non-finite ground truth at invalid
 //! pixels, identical maps.
 
-mod common;
+use crate::common;
 
 use common::assert_deterministic;
 use dmio::autograd::Tape;

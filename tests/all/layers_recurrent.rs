@@ -3,8 +3,6 @@
 //! parameters), against the torch module with the same weights, and on 1 and 2 threads; plus the
 //! sinusoid against its formula, the zero-initialised time path, and IGEV's parameter shapes.
 
-mod common;
-
 use dmio::autograd::{Tape, Var};
 use dmio::layers::gru::{ConvGru, GateBiases};
 use dmio::layers::time_encoder::{sinusoidal_embedding, TimeEncoder};
