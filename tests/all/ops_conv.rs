@@ -490,6 +490,16 @@ fn deterministic_across_thread_counts() {
         |x| x[0].conv2d(&x[1], Some(&x[2]), a2().padding(1)),
     );
     assert_deterministic(
+        "conv2d 1x16x33x47 -> 16, stride 2 (col2im input gradient)",
+        &[&[1, 16, 33, 47], &[16, 16, 3, 3], &[16]],
+        |x| x[0].conv2d(&x[1], Some(&x[2]), a2().stride(2).padding(1)),
+    );
+    assert_deterministic(
+        "conv_transpose2d 2x16x20x24 -> 8, 4x4 stride 2",
+        &[&[2, 16, 20, 24], &[16, 8, 4, 4], &[8]],
+        |x| x[0].conv_transpose2d(&x[1], Some(&x[2]), a2().stride(2).padding(1)),
+    );
+    assert_deterministic(
         "conv2d depthwise, batch 2",
         &[&[2, 32, 24, 40], &[32, 1, 3, 3], &[32]],
         |x| x[0].conv2d(&x[1], Some(&x[2]), a2().padding(1).groups(32)),

@@ -84,6 +84,12 @@ fn deterministic_across_thread_counts() {
         ("batch_norm3d_train", vec![vol, &[4], &[4]], |x| {
             x[0].batch_norm_train(Some(&x[1]), Some(&x[2]), &mut RunningStats::new(4))
         }),
+        ("batch_norm2d_eval", vec![map2d, &[4], &[4]], |x| {
+            x[0].batch_norm_eval(Some(&x[1]), Some(&x[2]), &RunningStats::new(4))
+        }),
+        ("instance_norm2d", vec![map2d], |x| {
+            x[0].instance_norm2d(None, None)
+        }),
         ("instance_norm2d_affine", vec![map2d, &[4], &[4]], |x| {
             x[0].instance_norm2d(Some(&x[1]), Some(&x[2]))
         }),
@@ -101,6 +107,9 @@ fn deterministic_across_thread_counts() {
         }),
         ("avg_pool3d_2x2x2", vec![vol], |x| {
             x[0].avg_pool3d([2, 2, 2], [2, 2, 2], [0, 0, 0])
+        }),
+        ("max_pool2d_2x2_s2", vec![pool], |x| {
+            x[0].max_pool2d([2, 2], [2, 2], [0, 0])
         }),
         ("max_pool2d_3x3_s2_p1", vec![pool], |x| {
             x[0].max_pool2d([3, 3], [2, 2], [1, 1])

@@ -25,11 +25,14 @@ fn bilinear_is_deterministic_across_thread_counts() {
 }
 
 #[test]
-fn nearest_and_unfold_are_deterministic_across_thread_counts() {
+fn nearest_unfold_and_relu6_are_deterministic_across_thread_counts() {
     assert_deterministic("nearest", &[&[2, 9, 40, 48]], |x| {
         x[0].interpolate_nearest(97, 131)
     });
     assert_deterministic("unfold3x3", &[&[2, 8, 40, 56]], |x| x[0].unfold3x3());
+    assert_deterministic("relu6", &[&[2, 8, 40, 56]], |x| {
+        x[0].mul_scalar(4.0).relu6()
+    });
 }
 
 #[test]
