@@ -63,6 +63,10 @@ pub struct TrainCliArgs {
     /// initialisation: a fine-tuning stage after another run, with its own schedule and optimiser.
     #[arg(long, value_name = "WEIGHTS")]
     pub init: Option<PathBuf>,
+    /// With --init: draw these top-level modules (e.g. update_block) afresh from --seed, keeping
+    /// the other weights of the file.
+    #[arg(long, value_name = "MODULE", num_args = 1..)]
+    pub reinit: Vec<String>,
     /// Output folder (created; must not hold a run already).
     #[arg(long, required_unless_present = "resume")]
     pub out: Option<PathBuf>,
@@ -124,6 +128,7 @@ impl TrainCliArgs {
             a.scenes.shape_radius = (r[0], r[1]);
         }
         a.init = self.init.clone();
+        a.reinit = self.reinit.clone();
         if a.seed == VALIDATION_SEED {
             return Err(CliError::input(format!(
                 "--seed {VALIDATION_SEED} is the validation scenes' seed"
@@ -150,6 +155,7 @@ impl TrainCliArgs {
             ("--background-depth", self.background_depth.is_some()),
             ("--shape-radius", self.shape_radius.is_some()),
             ("--init", self.init.is_some()),
+            ("--reinit", !self.reinit.is_empty()),
         ];
         match given.iter().find(|(_, g)| *g) {
             Some((name, _)) => Err(CliError::input(format!(

@@ -46,6 +46,10 @@ pub struct TrainArgs {
     /// initialisation: a fine-tuning stage after another run. Their config must be the one the
     /// settings give. Kept with the run for the record; a resumed run reads its own weights.
     pub init: Option<PathBuf>,
+    /// Top-level modules of the network (state_dict prefixes such as `update_block`) whose
+    /// parameters and buffers are drawn afresh from `seed` after reading `init`: a stage that
+    /// keeps what the earlier run learned elsewhere but restarts these. Needs `init`.
+    pub reinit: Vec<String>,
 }
 
 /// The two settings of the procedural scenes that a run may change (the rest are the defaults of
@@ -100,6 +104,7 @@ impl TrainArgs {
             reproject: None,
             scenes: SceneLayout::default(),
             init: None,
+            reinit: Vec::new(),
         }
     }
 
@@ -123,6 +128,9 @@ impl TrainArgs {
         let depth = self.scenes.background_depth;
         if !(0.0..=1.0).contains(&depth) {
             return Err(format!("--background-depth {depth}: must lie in [0, 1]"));
+        }
+        if !self.reinit.is_empty() && self.init.is_none() {
+            return Err("--reinit: needs --init (a seeded run is drawn afresh already)".into());
         }
         let (lo, hi) = self.scenes.shape_radius;
         if !(lo.is_finite() && hi.is_finite() && 0.0 < lo && lo <= hi) {
@@ -159,6 +167,7 @@ impl TrainArgs {
                 "shape_radius": [self.scenes.shape_radius.0, self.scenes.shape_radius.1],
             },
             "init": self.init.as_ref().map(|p| p.display().to_string()),
+            "reinit": self.reinit,
         })
     }
 
@@ -220,8 +229,23 @@ impl TrainArgs {
                 None => SceneLayout::default(),
             },
             init: value.get("init").and_then(Value::as_str).map(PathBuf::from),
+            // Optional too: none in checkpoints written before it existed.
+            reinit: match value.get("reinit") {
+                Some(names) => string_list(names, "reinit")?,
+                None => Vec::new(),
+            },
         })
     }
+}
+
+/// A JSON array of strings, as the setting `name`.
+fn string_list(value: &Value, name: &str) -> Result<Vec<String>, String> {
+    let bad = || format!("training settings: `{name}` is not a list of strings");
+    let items = value.as_array().ok_or_else(bad)?;
+    items
+        .iter()
+        .map(|v| v.as_str().map(str::to_string).ok_or_else(bad))
+        .collect()
 }
 
 /// Reads the `scenes` object of [`TrainArgs::to_json`].

@@ -11,7 +11,7 @@ use crate::dmio::loss::{total_loss_filled, valid_mask};
 use crate::dmio::model::Dmio;
 use crate::layers::optim::{clip_grad_norm, AdamW, AdamWConfig};
 use crate::layers::schedule::OneCycle;
-use crate::layers::Module;
+use crate::layers::{Entry, Module, StateDict};
 use crate::tensor::random::{derive_seed, rng};
 use crate::tensor::Tensor;
 use std::path::Path;
@@ -61,7 +61,11 @@ impl Trainer {
         }
         config.reproject = args.reproject.unwrap_or(config.reproject);
         let net = match &args.init {
-            Some(path) => initial_weights(path, &config)?,
+            Some(path) => {
+                let net = initial_weights(path, &config)?;
+                redraw(&net, &args.reinit, args.seed)?;
+                net
+            }
             None => Dmio::new(config, args.seed),
         };
         Ok(Self::resume(net, args, 0))
@@ -161,6 +165,40 @@ fn initial_weights(path: &Path, config: &Config) -> Result<Dmio<f32>, TrainError
         )));
     }
     Ok(net)
+}
+
+/// Draws the parameters and buffers of the top-level modules `modules` of `net` (state_dict
+/// prefixes) afresh, as a seeded run with `seed` initialises them; the rest stay. An unknown
+/// module name is refused.
+fn redraw(net: &Dmio<f32>, modules: &[String], seed: u64) -> Result<(), TrainError> {
+    if modules.is_empty() {
+        return Ok(());
+    }
+    let inside = |name: &str| {
+        modules.iter().any(|m| {
+            name.strip_prefix(m.as_str())
+                .is_some_and(|r| r.starts_with('.'))
+        })
+    };
+    let fresh: StateDict<f32> = Dmio::new(net.config.clone(), seed)
+        .state_dict()
+        .into_iter()
+        .filter(|(name, _)| inside(name))
+        .collect();
+    if let Some(m) = modules
+        .iter()
+        .find(|m| !fresh.keys().any(|k| k.starts_with(&format!("{m}."))))
+    {
+        return Err(TrainError::Settings(format!(
+            "--reinit {m}: the network has no module of that name (e.g. update_block, cnet, context_zqr_convs)"
+        )));
+    }
+    net.visit(&mut |entry| match entry {
+        Entry::Param(p) if inside(p.name()) => p.set_value(fresh[p.name()].clone()),
+        Entry::Buffer(b) if inside(b.name()) => b.set_value(fresh[b.name()].clone()),
+        _ => {}
+    });
+    Ok(())
 }
 
 /// Mean `|pred − gt|` over the pixels that count in the loss (spec §17.1); 0 when none do.

@@ -144,6 +144,13 @@ fn misuse_of_resume_and_out_is_refused() {
     refused(&["--shape-radius", "0.5", "0.2"], "--shape-radius 0.5 0.2");
     let absent = root.path().join("absent.safetensors");
     refused(&["--init", absent.to_str().unwrap()], "--init");
+    refused(&["--reinit", "update_block"], "--reinit: needs --init");
+    let model = dir.join("model.safetensors");
+    let model = model.to_str().unwrap();
+    refused(
+        &["--init", model, "--reinit", "nowhere"],
+        "--reinit nowhere",
+    );
     let init_on_resume = dmio()
         .arg("--resume")
         .arg(&dir)

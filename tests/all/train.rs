@@ -89,9 +89,18 @@ fn go(trainer: &mut Trainer, dir: &Path, stop_at: Option<u64>) -> Result<Outcome
 }
 
 fn bits(trainer: &Trainer) -> Vec<(String, Vec<u32>)> {
-    trainer
-        .net
-        .state_dict()
+    bits_of(&trainer.net)
+}
+
+/// A 2-step run in `dir`; its model file, for a stage to start from.
+fn first_stage(dir: &Path) -> std::path::PathBuf {
+    let mut first = Trainer::new(args()).unwrap();
+    go(&mut first, dir, Some(2)).unwrap();
+    dir.join("model.safetensors")
+}
+
+fn bits_of(net: &dmio::dmio::model::Dmio<f32>) -> Vec<(String, Vec<u32>)> {
+    net.state_dict()
         .into_iter()
         .map(|(k, v)| (k, v.data().iter().map(|x| x.to_bits()).collect()))
         .collect()
@@ -254,9 +263,7 @@ fn a_fine_tuning_stage_starts_from_the_given_weights() {
     use dmio::dmio::model::Dmio;
     use dmio::train::args::SceneLayout;
     let dir = tempfile::tempdir().unwrap();
-    let mut first = Trainer::new(args()).unwrap();
-    go(&mut first, dir.path(), Some(2)).unwrap();
-    let weights = dir.path().join("model.safetensors");
+    let weights = first_stage(dir.path());
     let stage_args = TrainArgs {
         seed: 12,
         init: Some(weights.clone()),
@@ -298,5 +305,66 @@ fn a_fine_tuning_stage_starts_from_the_given_weights() {
     let fields = old.as_object_mut().unwrap();
     fields.remove("scenes");
     fields.remove("init");
+    fields.remove("reinit");
     assert_eq!(TrainArgs::from_json(&old).unwrap(), args());
+}
+
+/// `reinit` with `init`: the named modules start as a seeded run of the stage's seed starts them
+/// (bit for bit), every other tensor as in the file; the setting survives a checkpoint; an
+/// unknown module, or `reinit` without `init`, is refused.
+#[test]
+fn a_stage_can_restart_named_modules_from_its_seed() {
+    use dmio::dmio::model::Dmio;
+    let dir = tempfile::tempdir().unwrap();
+    let weights = first_stage(dir.path());
+    let stage_args = TrainArgs {
+        seed: 12,
+        init: Some(weights.clone()),
+        reinit: vec!["update_block".into(), "context_zqr_convs".into()],
+        ..args()
+    };
+    let stage = bits(&Trainer::new(stage_args.clone()).unwrap());
+    let file = bits_of(&Dmio::<f32>::load(&weights, None).unwrap());
+    let seeded = bits(
+        &Trainer::new(TrainArgs {
+            init: None,
+            reinit: Vec::new(),
+            ..stage_args.clone()
+        })
+        .unwrap(),
+    );
+    let (mut redrawn, mut kept) = (0, 0);
+    for ((name, got), ((_, from_file), (_, from_seed))) in
+        stage.iter().zip(file.iter().zip(&seeded))
+    {
+        let restarted = name.starts_with("update_block.") || name.starts_with("context_zqr_convs.");
+        let want = if restarted { from_seed } else { from_file };
+        assert!(
+            got == want,
+            "{name}: not the {} value",
+            if restarted { "seeded" } else { "file's" }
+        );
+        // The two sources differ, so the comparison above tells them apart.
+        if from_file != from_seed {
+            *(if restarted { &mut redrawn } else { &mut kept }) += 1;
+        }
+    }
+    assert!(redrawn > 10 && kept > 10, "redrawn {redrawn}, kept {kept}");
+    assert_eq!(
+        TrainArgs::from_json(&stage_args.to_json()).unwrap(),
+        stage_args
+    );
+
+    let unknown = TrainArgs {
+        reinit: vec!["update".into()],
+        ..stage_args.clone()
+    };
+    let err = Trainer::new(unknown).err().expect("an unknown module");
+    assert!(err.to_string().contains("--reinit update"), "{err}");
+    let seeded_run = TrainArgs {
+        init: None,
+        ..stage_args
+    };
+    let err = Trainer::new(seeded_run).err().expect("reinit without init");
+    assert!(err.to_string().contains("needs --init"), "{err}");
 }
