@@ -1,0 +1,176 @@
+//! What the update iterations of a model contribute (issue 8): on Aloe at quarter size, cropped
+//! to 256×320 (a multiple of 32, so no padding), at the 1/4 feature resolution where the updates
+//! work, against the ground truth taken at each 4×4 block's centre.
+//!
+//! ```sh
+//! cargo run --release --example updates -- weights/dmio-tiny.safetensors
+//! ```
+//!
+//! Prints, in quarter-size pixels:
+//! - EPE and bad-2 of the initial disparity `D0` (Eq. 3) and after each of the `N = 8` updates,
+//!   with the mean change each update makes;
+//! - the first update's answer when its disparity input is `D0` shifted by −8 … +8 px: an update
+//!   that reads its geometry lookup moves its output against the shift (the bridge rule's
+//!   `D0 + v` stays put only if `v` ignores the state);
+//! - the state of the update block at `D0`: the share of live (positive) units after the
+//!   disparity head's first ReLU, the share of saturated (`|h| > 0.99`) hidden units before and
+//!   after the update, and the mean size of the context network's gate biases `cz, cr, cq`
+//!   (spec §12; a bias of 20 holds a sigmoid gate at 0 or 1 whatever the GRU's input).
+
+use dmio::autograd::{Tape, Var};
+use dmio::dmio::bridge::inference_time;
+use dmio::dmio::model::{Dmio, Stage};
+use dmio::eval::downscale::downscale_ground_truth;
+use dmio::layers::Module;
+use dmio::tensor::Tensor;
+use dmio::train::validation::aloe_set;
+use std::error::Error;
+use std::path::Path;
+
+/// Updates at inference.
+const ITERS: usize = 8;
+/// The crop of the quarter-size pair (277×320).
+const CROP: (usize, usize) = (256, 320);
+/// Shifts of the first update's disparity input, in 1/4-resolution units (4 px each).
+const SHIFTS: [f32; 7] = [-2.0, -1.0, -0.5, 0.0, 0.5, 1.0, 2.0];
+
+fn main() -> Result<(), Box<dyn Error>> {
+    let path = std::env::args()
+        .nth(1)
+        .ok_or("usage: updates MODEL.safetensors")?;
+    let net = Dmio::<f32>::load(&path, None)?;
+    net.set_training(false);
+    let set = aloe_set(Path::new("assets/aloe"), 4)?;
+    let pair = &set.pairs[0];
+    let (left, right) = (top_left(&pair.left), top_left(&pair.right));
+    let (gt, valid) = downscale_ground_truth(&top_left(&pair.disparity), &top_left(&pair.valid), 4);
+    let truth = Truth { gt, valid };
+
+    let mut previous: Option<Tensor<f32>> = None;
+    net.infer_aligned_observed(&left, &right, ITERS, &mut |stage| {
+        let (label, disp) = match stage {
+            Stage::Encoded(enc) => ("D0".to_string(), enc.volumes.d0.value().clone()),
+            Stage::Iteration { k, disp, .. } => (format!("update {}", k + 1), disp.clone()),
+        };
+        let change = previous
+            .as_ref()
+            .map_or(0.0, |p| mean_abs_diff(p, &disp) * 4.0);
+        let (epe, bad2) = truth.score(&disp);
+        println!("{label:9}: EPE {epe:.3} px, bad-2 {bad2:5.2} %, mean change {change:.3} px");
+        previous = Some(disp);
+    });
+    probe_first_update(&net, &left, &right, &truth);
+    Ok(())
+}
+
+/// The ground truth at 1/4 resolution (in 1/4 units) and its validity.
+struct Truth {
+    gt: Tensor<f32>,
+    valid: Tensor<f32>,
+}
+
+impl Truth {
+    /// EPE and bad-2 (%) of a 1/4-resolution disparity, in quarter-size pixels.
+    fn score(&self, disp: &Tensor<f32>) -> (f64, f64) {
+        let (mut sum, mut bad, mut count) = (0.0, 0usize, 0usize);
+        let it = disp
+            .data()
+            .iter()
+            .zip(self.gt.data())
+            .zip(self.valid.data());
+        for ((&d, &g), &v) in it {
+            if v > 0.5 && g.is_finite() {
+                let e = 4.0 * (d as f64 - g as f64).abs();
+                sum += e;
+                bad += usize::from(e > 2.0);
+                count += 1;
+            }
+        }
+        (sum / count as f64, 100.0 * bad as f64 / count as f64)
+    }
+}
+
+/// The first update from shifted states, and the update block's saturation at `D0`.
+fn probe_first_update(net: &Dmio<f32>, left: &Tensor<f32>, right: &Tensor<f32>, truth: &Truth) {
+    let tape = Tape::inference();
+    let enc = net.encode(&tape, left, right, false);
+    let d0 = enc.volumes.d0.value().clone();
+    let block = &net.update_block;
+    let t_e = block.time_embedding(&tape, &[inference_time(0, ITERS)]);
+    for shift in SHIFTS {
+        let state = d0.map(|d| d + shift);
+        let lookup = enc.geometry.lookup(&state);
+        let mut hidden = enc.context.hidden.clone();
+        let gates = &enc.context.gates;
+        let out = block.forward(&tape, &mut hidden, gates, &lookup, &state, t_e.as_ref());
+        let v = out.delta.value();
+        let answer = v.zip_same(&d0, "updates", |a, b| a + b);
+        let (epe, bad2) = truth.score(&answer);
+        let mean_v = v.data().iter().map(|&x| x as f64).sum::<f64>() / v.len() as f64 * 4.0;
+        println!(
+            "input D0{:+5.1} px: mean v {mean_v:+.3} px, D0 + v: EPE {epe:.3} px, bad-2 {bad2:5.2} %",
+            4.0 * shift
+        );
+        if shift == 0.0 {
+            let head = block.disp_head.0.forward(&tape, &hidden[0]).value().clone();
+            println!(
+                "  disparity head: {:.1} % of its units live",
+                100.0 * share(&head, |x| x > 0.0)
+            );
+            for (level, (before, after)) in enc.context.hidden.iter().zip(&hidden).enumerate() {
+                let saturated = |h: &Var<f32>| 100.0 * share(h.value(), |x| x.abs() > 0.99);
+                println!(
+                    "  hidden 1/{}: {:.1} % saturated before the update, {:.1} % after",
+                    4 << level,
+                    saturated(before),
+                    saturated(after)
+                );
+            }
+            for (level, biases) in gates.iter().enumerate() {
+                let sizes: Vec<String> = biases
+                    .iter()
+                    .map(|b| format!("{:.1}", mean_abs(b.value())))
+                    .collect();
+                println!(
+                    "  gate biases cz, cr, cq at 1/{}: mean |.| {}",
+                    4 << level,
+                    sizes.join(", ")
+                );
+            }
+        }
+    }
+}
+
+/// The top-left `CROP` of `[.., H, W]`.
+fn top_left(x: &Tensor<f32>) -> Tensor<f32> {
+    let shape = x.shape().to_vec();
+    let n = shape.len();
+    let (h, w) = (shape[n - 2], shape[n - 1]);
+    let (ch, cw) = CROP;
+    let mut out_shape = shape.clone();
+    out_shape[n - 2] = ch;
+    out_shape[n - 1] = cw;
+    let data = x.data();
+    Tensor::from_fn(&out_shape, |i| {
+        let (plane, y, xx) = (i / (ch * cw), (i / cw) % ch, i % cw);
+        data[(plane * h + y) * w + xx]
+    })
+}
+
+fn share(x: &Tensor<f32>, keep: impl Fn(f32) -> bool) -> f64 {
+    x.data().iter().filter(|&&v| keep(v)).count() as f64 / x.len() as f64
+}
+
+fn mean_abs(x: &Tensor<f32>) -> f64 {
+    x.data().iter().map(|&v| v.abs() as f64).sum::<f64>() / x.len() as f64
+}
+
+fn mean_abs_diff(a: &Tensor<f32>, b: &Tensor<f32>) -> f64 {
+    let sum: f64 = a
+        .data()
+        .iter()
+        .zip(b.data())
+        .map(|(x, y)| (x - y).abs() as f64)
+        .sum();
+    sum / a.len() as f64
+}
