@@ -21,6 +21,7 @@ mod determinism;
 mod dmio_context;
 mod dmio_features;
 mod dmio_model;
+mod dmio_refine;
 mod dmio_train;
 mod dmio_update;
 mod eval_datasets;
