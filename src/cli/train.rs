@@ -67,6 +67,10 @@ pub struct TrainCliArgs {
     /// the other weights of the file.
     #[arg(long, value_name = "MODULE", num_args = 1..)]
     pub reinit: Vec<String>,
+    /// Leave the parameters of these top-level modules (e.g. feature, cost_agg) as they are and
+    /// train the rest.
+    #[arg(long, value_name = "MODULE", num_args = 1..)]
+    pub freeze: Vec<String>,
     /// Output folder (created; must not hold a run already).
     #[arg(long, required_unless_present = "resume")]
     pub out: Option<PathBuf>,
@@ -129,6 +133,7 @@ impl TrainCliArgs {
         }
         a.init = self.init.clone();
         a.reinit = self.reinit.clone();
+        a.freeze = self.freeze.clone();
         if a.seed == VALIDATION_SEED {
             return Err(CliError::input(format!(
                 "--seed {VALIDATION_SEED} is the validation scenes' seed"
@@ -156,6 +161,7 @@ impl TrainCliArgs {
             ("--shape-radius", self.shape_radius.is_some()),
             ("--init", self.init.is_some()),
             ("--reinit", !self.reinit.is_empty()),
+            ("--freeze", !self.freeze.is_empty()),
         ];
         match given.iter().find(|(_, g)| *g) {
             Some((name, _)) => Err(CliError::input(format!(

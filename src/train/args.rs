@@ -50,6 +50,10 @@ pub struct TrainArgs {
     /// parameters and buffers are drawn afresh from `seed` after reading `init`: a stage that
     /// keeps what the earlier run learned elsewhere but restarts these. Needs `init`.
     pub reinit: Vec<String>,
+    /// Top-level modules whose parameters the optimiser leaves as they are (a stage that trains
+    /// the rest on top of them, e.g. the update block on a fixed encoder). Their BatchNorm running
+    /// statistics, if in training mode, still move.
+    pub freeze: Vec<String>,
 }
 
 /// The two settings of the procedural scenes that a run may change (the rest are the defaults of
@@ -105,6 +109,7 @@ impl TrainArgs {
             scenes: SceneLayout::default(),
             init: None,
             reinit: Vec::new(),
+            freeze: Vec::new(),
         }
     }
 
@@ -168,6 +173,7 @@ impl TrainArgs {
             },
             "init": self.init.as_ref().map(|p| p.display().to_string()),
             "reinit": self.reinit,
+            "freeze": self.freeze,
         })
     }
 
@@ -232,6 +238,10 @@ impl TrainArgs {
             // Optional too: none in checkpoints written before it existed.
             reinit: match value.get("reinit") {
                 Some(names) => string_list(names, "reinit")?,
+                None => Vec::new(),
+            },
+            freeze: match value.get("freeze") {
+                Some(names) => string_list(names, "freeze")?,
                 None => Vec::new(),
             },
         })

@@ -68,6 +68,7 @@ impl Trainer {
             }
             None => Dmio::new(config, args.seed),
         };
+        check_modules(&net, &args.freeze, "--freeze")?;
         Ok(Self::resume(net, args, 0))
     }
 
@@ -75,7 +76,12 @@ impl Trainer {
     pub(super) fn resume(net: Dmio<f32>, args: TrainArgs, step: u64) -> Self {
         net.set_training(true);
         net.freeze_batch_norms_2d();
-        let optimizer = AdamW::new(net.parameters(), AdamWConfig::default());
+        let trained = net
+            .parameters()
+            .into_iter()
+            .filter(|p| !inside(p.name(), &args.freeze))
+            .collect();
+        let optimizer = AdamW::new(trained, AdamWConfig::default());
         let schedule = OneCycle {
             max_lr: args.lr,
             ..OneCycle::igev(args.steps)
@@ -125,6 +131,8 @@ impl Trainer {
         let last = out.disp_full.last().expect("at least one iteration");
         let epe = end_point_error(last.value(), &batch.disparity, &batch.valid, max_disp);
         let params = self.optimizer.params().to_vec();
+        // Frozen parameters receive gradients too; they are dropped with the others.
+        let everything = self.net.parameters();
         if !value.is_finite() {
             return Err(TrainError::NotFinite { step, what: "loss" });
         }
@@ -132,7 +140,7 @@ impl Trainer {
         drop(out);
         let grad_norm = clip_grad_norm(&params, self.args.clip);
         if !grad_norm.is_finite() {
-            zero_grad(&params);
+            zero_grad(&everything);
             return Err(TrainError::NotFinite {
                 step,
                 what: "gradient",
@@ -140,7 +148,7 @@ impl Trainer {
         }
         let lr = self.schedule.lr(step);
         self.optimizer.step(lr);
-        zero_grad(&params);
+        zero_grad(&everything);
         self.step += 1;
         Ok(StepStats {
             step,
@@ -174,31 +182,41 @@ fn redraw(net: &Dmio<f32>, modules: &[String], seed: u64) -> Result<(), TrainErr
     if modules.is_empty() {
         return Ok(());
     }
-    let inside = |name: &str| {
-        modules.iter().any(|m| {
-            name.strip_prefix(m.as_str())
-                .is_some_and(|r| r.starts_with('.'))
-        })
-    };
+    check_modules(net, modules, "--reinit")?;
     let fresh: StateDict<f32> = Dmio::new(net.config.clone(), seed)
         .state_dict()
         .into_iter()
-        .filter(|(name, _)| inside(name))
+        .filter(|(name, _)| inside(name, modules))
         .collect();
-    if let Some(m) = modules
-        .iter()
-        .find(|m| !fresh.keys().any(|k| k.starts_with(&format!("{m}."))))
-    {
-        return Err(TrainError::Settings(format!(
-            "--reinit {m}: the network has no module of that name (e.g. update_block, cnet, context_zqr_convs)"
-        )));
-    }
     net.visit(&mut |entry| match entry {
-        Entry::Param(p) if inside(p.name()) => p.set_value(fresh[p.name()].clone()),
-        Entry::Buffer(b) if inside(b.name()) => b.set_value(fresh[b.name()].clone()),
+        Entry::Param(p) if inside(p.name(), modules) => p.set_value(fresh[p.name()].clone()),
+        Entry::Buffer(b) if inside(b.name(), modules) => b.set_value(fresh[b.name()].clone()),
         _ => {}
     });
     Ok(())
+}
+
+/// True if the state_dict name `name` lies in one of the top-level modules `modules`.
+fn inside(name: &str, modules: &[String]) -> bool {
+    modules.iter().any(|m| {
+        name.strip_prefix(m.as_str())
+            .is_some_and(|r| r.starts_with('.'))
+    })
+}
+
+/// Refuses a module name (of the option `flag`) under which `net` has no parameter or buffer.
+fn check_modules(net: &Dmio<f32>, modules: &[String], flag: &str) -> Result<(), TrainError> {
+    let names: Vec<String> = net.state_dict().into_keys().collect();
+    match modules
+        .iter()
+        .find(|&m| !names.iter().any(|n| inside(n, std::slice::from_ref(m))))
+    {
+        Some(m) => Err(TrainError::Settings(format!(
+            "{flag} {m}: the network has no module of that name (e.g. update_block, cnet, \
+             context_zqr_convs, feature)"
+        ))),
+        None => Ok(()),
+    }
 }
 
 /// Mean `|pred − gt|` over the pixels that count in the loss (spec §17.1); 0 when none do.

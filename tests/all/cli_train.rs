@@ -151,6 +151,7 @@ fn misuse_of_resume_and_out_is_refused() {
         &["--init", model, "--reinit", "nowhere"],
         "--reinit nowhere",
     );
+    refused(&["--freeze", "nowhere"], "--freeze nowhere");
     let init_on_resume = dmio()
         .arg("--resume")
         .arg(&dir)

@@ -306,6 +306,7 @@ fn a_fine_tuning_stage_starts_from_the_given_weights() {
     fields.remove("scenes");
     fields.remove("init");
     fields.remove("reinit");
+    fields.remove("freeze");
     assert_eq!(TrainArgs::from_json(&old).unwrap(), args());
 }
 
@@ -367,4 +368,44 @@ fn a_stage_can_restart_named_modules_from_its_seed() {
     };
     let err = Trainer::new(seeded_run).err().expect("reinit without init");
     assert!(err.to_string().contains("needs --init"), "{err}");
+}
+
+/// `freeze`: the named modules keep their initial values through the steps (a run paused and
+/// resumed from its checkpoint included, whose optimiser state covers only the trained
+/// parameters) while the others move; the setting survives a checkpoint; an unknown module is
+/// refused.
+#[test]
+fn a_run_can_leave_named_modules_untrained() {
+    let frozen = ["feature", "update_block"];
+    let run_args = TrainArgs {
+        steps: 4,
+        freeze: frozen.iter().map(|m| m.to_string()).collect(),
+        ..args()
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let mut first = Trainer::new(run_args.clone()).unwrap();
+    let start = bits(&first);
+    assert_eq!(go(&mut first, dir.path(), Some(2)), Ok(Outcome::Paused));
+    drop(first);
+    let mut second = load_state(&dir.path().join("state.safetensors")).unwrap();
+    assert_eq!(second.args, run_args);
+    assert_eq!(go(&mut second, dir.path(), None), Ok(Outcome::Finished));
+    let (mut kept, mut moved) = (0, 0);
+    for ((name, before), (_, after)) in start.iter().zip(&bits(&second)) {
+        let is_frozen = frozen.iter().any(|m| name.starts_with(&format!("{m}.")));
+        if is_frozen {
+            assert!(before == after, "{name} is frozen but moved");
+            kept += 1;
+        } else if before != after {
+            moved += 1;
+        }
+    }
+    assert!(kept > 50 && moved > 50, "kept {kept}, moved {moved}");
+
+    let unknown = TrainArgs {
+        freeze: vec!["features".into()],
+        ..args()
+    };
+    let err = Trainer::new(unknown).err().expect("an unknown module");
+    assert!(err.to_string().contains("--freeze features"), "{err}");
 }
