@@ -15,15 +15,17 @@
 //!   a prior on the disparity range: the geometry lookup is its only clue.
 //! - `--no-lookup`: the lookup is zero (the control).
 //! - `--rule bridge`: the bridge update (spec §15.3 teacher-forced in training, §15.4 at
-//!   inference) instead of IGEV's residual rule (§15.1, no time embedding).
-//! - `--context fixed|trained|fresh`: the encoder's context (detached), the file's context network
-//!   trained with the block, or one drawn anew and trained.
+//!   inference) instead of IGEV's residual rule (§15.1, no time embedding); `bridge-self-fed`:
+//!   each training iteration fed the previous prediction, as the bundled model was trained.
+//! - `--context fixed|trained|fresh|fresh-but-attention`: the encoder's context (detached), the
+//!   file's context network trained with the block, one drawn anew and trained, or one drawn anew
+//!   but with the file's context attention.
 //! - `--stream`: a new batch every step instead of a pool of 8; `--probe`: only print where the
 //!   lookup at `Dgt4 + s` peaks.
 //!
 //! Prints, on the held-out scenes, the EPE (1/4 units) and the share of errors above 0.5 of `δ_0`
-//! and of every iteration, the context gate bias `|c_z|` per level and the disparity head's live
-//! share.
+//! and of every iteration, the context gate bias `|c_z|` and the share of saturated (`|h| > 0.99`)
+//! initial hidden units per level, and the disparity head's live share.
 
 use clap::{Parser, ValueEnum};
 use dmio::autograd::{Tape, Var};
@@ -35,7 +37,7 @@ use dmio::dmio::context::{Context, ContextNetwork};
 use dmio::dmio::model::{ground_truth_quarter, normalise, Dmio, Encoded};
 use dmio::dmio::update::UpdateBlock;
 use dmio::layers::optim::{clip_grad_norm, AdamW, AdamWConfig};
-use dmio::layers::Module;
+use dmio::layers::{Entry, Module};
 use dmio::tensor::random::{rng, SeededRng};
 use dmio::tensor::Tensor;
 use rand::Rng;
@@ -86,12 +88,18 @@ enum ContextMode {
     Fixed,
     Trained,
     Fresh,
+    /// Drawn anew but with the file's context attention (what `--reinit cnet context_zqr_convs`
+    /// starts a stage with).
+    FreshButAttention,
 }
 
 #[derive(Clone, Copy, PartialEq, ValueEnum)]
 enum RuleName {
     Residual,
+    /// Teacher-forced bridge states in training (spec §15.3).
     Bridge,
+    /// The bridge fed its own previous prediction in training, as the bundled model was trained.
+    BridgeSelfFed,
 }
 
 #[derive(Clone, Copy, PartialEq, ValueEnum)]
@@ -113,10 +121,13 @@ struct Fixed {
 }
 
 /// How the iterations run: IGEV's residual rule, or the bridge with given training times per
-/// iteration (teacher-forced states) or at inference.
+/// iteration (teacher-forced or self-fed states) or at inference.
 enum Rule {
     Residual,
-    BridgeTrain(Vec<Vec<f64>>),
+    BridgeTrain {
+        times: Vec<Vec<f64>>,
+        teacher_forced: bool,
+    },
     BridgeInfer,
 }
 
@@ -140,6 +151,15 @@ fn main() -> Result<(), Box<dyn Error>> {
         ContextMode::Fixed => None,
         ContextMode::Trained => Some(&net.context),
         ContextMode::Fresh => Some(&redrawn.context),
+        ContextMode::FreshButAttention => {
+            let file = net.context.context_att.state_dict();
+            redrawn.context.context_att.visit(&mut |e| {
+                if let Entry::Param(p) = e {
+                    p.set_value(file[p.name()].clone())
+                }
+            });
+            Some(&redrawn.context)
+        }
     };
     let scenes = SceneParams {
         height: s.size[0],
@@ -206,12 +226,13 @@ impl Harness<'_> {
         let n = self.s.iters;
         let start = self.starting_point(b, noise);
         let rule = match self.s.rule {
-            RuleName::Bridge => Rule::BridgeTrain(
-                (0..n)
+            RuleName::Residual => Rule::Residual,
+            bridge => Rule::BridgeTrain {
+                times: (0..n)
                     .map(|k| training_times(k, n, self.s.batch, noise))
                     .collect(),
-            ),
-            RuleName::Residual => Rule::Residual,
+                teacher_forced: bridge == RuleName::Bridge,
+            },
         };
         let tape = Tape::new();
         let truth = Var::constant(b.gt4.clone());
@@ -266,10 +287,17 @@ impl Harness<'_> {
         for k in 0..n {
             let times = match rule {
                 Rule::Residual => None,
-                Rule::BridgeTrain(t) => Some(t[k].clone()),
+                Rule::BridgeTrain { times, .. } => Some(times[k].clone()),
                 Rule::BridgeInfer => Some(vec![inference_time(k, n); batch]),
             };
-            if let (Rule::BridgeTrain(_), Some(t)) = (rule, &times) {
+            if let (
+                Rule::BridgeTrain {
+                    teacher_forced: true,
+                    ..
+                },
+                Some(t),
+            ) = (rule, &times)
+            {
                 state = bridge_state(&b.gt4, start, t, Schedule::default(), BridgeForm::Linear);
             }
             let t_e = times.and_then(|t| self.block.time_embedding(tape, &t));
@@ -304,8 +332,8 @@ impl Harness<'_> {
     /// block and the context.
     fn report(&self, held_out: &[Fixed], step: usize) {
         let rule = match self.s.rule {
-            RuleName::Bridge => Rule::BridgeInfer,
             RuleName::Residual => Rule::Residual,
+            _ => Rule::BridgeInfer,
         };
         let mut r = rng(99);
         let mut sums = vec![(0.0, 0.0); self.s.iters + 1];
@@ -330,10 +358,19 @@ impl Harness<'_> {
             .collect();
         let head = self.block.disp_head.0.forward(&tape, &context.hidden[0]);
         let live = head.value().data().iter().filter(|&&x| x > 0.0).count();
+        let saturated: Vec<String> = context
+            .hidden
+            .iter()
+            .map(|h| {
+                let n = h.value().data().iter().filter(|x| x.abs() > 0.99).count();
+                format!("{:.0}", 100.0 * n as f64 / h.value().len() as f64)
+            })
+            .collect();
         println!(
-            "step {step:4}: EPE start, iterations: {}  |cz| {}  head live {:.0} %",
+            "step {step:4}: EPE start, iterations: {}  |cz| {}  saturated h0 {} %  head live {:.0} %",
             shown.join(" "),
             sizes.join("/"),
+            saturated.join("/"),
             100.0 * live as f64 / head.value().len() as f64
         );
     }
