@@ -17,9 +17,12 @@
 //! - `--rule bridge`: the bridge update (spec §15.3 teacher-forced in training, §15.4 at
 //!   inference) instead of IGEV's residual rule (§15.1, no time embedding); `bridge-self-fed`:
 //!   each training iteration fed the previous prediction, as the bundled model was trained.
+//! - `--freeze-context-bn`: a fresh context network's BatchNorms at their initial statistics, as
+//!   `dmio train` runs them (IGEV's `freeze_bn`); without it they use batch statistics.
 //! - `--context fixed|trained|fresh|fresh-but-attention`: the encoder's context (detached), the
 //!   file's context network trained with the block, one drawn anew and trained, or one drawn anew
 //!   but with the file's context attention.
+//! - `--ssim`: add the SSIM term (spec §17.4, weight 0.5) on the last prediction, at 1/4.
 //! - `--stream`: a new batch every step instead of a pool of 8; `--probe`: only print where the
 //!   lookup at `Dgt4 + s` peaks.
 //!
@@ -36,6 +39,7 @@ use dmio::dmio::bridge::{
 use dmio::dmio::context::{Context, ContextNetwork};
 use dmio::dmio::model::{ground_truth_quarter, normalise, Dmio, Encoded};
 use dmio::dmio::update::UpdateBlock;
+use dmio::layers::loss::ssim_loss_masked;
 use dmio::layers::optim::{clip_grad_norm, AdamW, AdamWConfig};
 use dmio::layers::{Entry, Module};
 use dmio::tensor::random::{rng, SeededRng};
@@ -52,6 +56,10 @@ struct Settings {
     fresh_block: bool,
     #[arg(long, value_enum, default_value = "fixed")]
     context: ContextMode,
+    /// With `--context fresh…`: its BatchNorms in evaluation mode at their initial statistics (as
+    /// `dmio train` runs them, IGEV's `freeze_bn`) instead of batch statistics.
+    #[arg(long)]
+    freeze_context_bn: bool,
     #[arg(long, value_enum, default_value = "residual")]
     rule: RuleName,
     #[arg(long, value_enum, default_value = "noise")]
@@ -79,6 +87,10 @@ struct Settings {
     held_out: u64,
     #[arg(long)]
     stream: bool,
+    /// Add the SSIM term of spec §17.4 (weight 0.5) on the last prediction, here at 1/4 with data
+    /// range `max_disp / 4` of the model.
+    #[arg(long)]
+    ssim: bool,
     #[arg(long)]
     probe: bool,
 }
@@ -134,6 +146,8 @@ enum Rule {
 /// What the block is trained and run with.
 struct Harness<'a> {
     s: &'a Settings,
+    /// The model's maximum disparity (full-size pixels).
+    max_disp: usize,
     block: &'a UpdateBlock<f32>,
     context: Option<&'a ContextNetwork<f32>>,
 }
@@ -143,6 +157,9 @@ fn main() -> Result<(), Box<dyn Error>> {
     let net = Dmio::<f32>::load(&s.model, None)?;
     net.set_training(false);
     let redrawn = Dmio::<f32>::new(net.config.clone(), 7);
+    if s.freeze_context_bn {
+        redrawn.freeze_batch_norms_2d();
+    }
     let block = match s.fresh_block {
         true => &redrawn.update_block,
         false => &net.update_block,
@@ -190,6 +207,7 @@ fn main() -> Result<(), Box<dyn Error>> {
     };
     let h = Harness {
         s: &s,
+        max_disp: net.config.max_disp,
         block,
         context,
     };
@@ -236,12 +254,21 @@ impl Harness<'_> {
         };
         let tape = Tape::new();
         let truth = Var::constant(b.gt4.clone());
-        self.unroll(&tape, b, &start, &rule)
+        let predictions = self.unroll(&tape, b, &start, &rule);
+        let sequence = predictions
             .iter()
             .zip(sequence_weights(n))
             .map(|(p, w)| p.sub(&truth).abs().mean_all().mul_scalar(w as f32))
             .reduce(|a, b| a.add(&b))
-            .expect("iterations")
+            .expect("iterations");
+        if !self.s.ssim {
+            return sequence;
+        }
+        let last = predictions.last().expect("iterations");
+        let everywhere = Tensor::ones(b.gt4.shape());
+        let range = self.max_disp as f64 / 4.0;
+        let ssim = ssim_loss_masked(last, &b.gt4, &everywhere, range);
+        sequence.add(&ssim.mul_scalar(0.5))
     }
 
     /// `δ_0` of batch `b` (see `--start`).
