@@ -71,6 +71,10 @@ pub struct TrainCliArgs {
     /// train the rest.
     #[arg(long, value_name = "MODULE", num_args = 1..)]
     pub freeze: Vec<String>,
+    /// Let the context network's (cnet's) BatchNorms use batch statistics during training
+    /// instead of IGEV's freeze_bn, which keeps every 2-D BatchNorm at its running statistics.
+    #[arg(long)]
+    pub context_batch_stats: bool,
     /// Output folder (created; must not hold a run already).
     #[arg(long, required_unless_present = "resume")]
     pub out: Option<PathBuf>,
@@ -134,6 +138,7 @@ impl TrainCliArgs {
         a.init = self.init.clone();
         a.reinit = self.reinit.clone();
         a.freeze = self.freeze.clone();
+        a.context_batch_stats = self.context_batch_stats;
         if a.seed == VALIDATION_SEED {
             return Err(CliError::input(format!(
                 "--seed {VALIDATION_SEED} is the validation scenes' seed"
@@ -162,6 +167,7 @@ impl TrainCliArgs {
             ("--init", self.init.is_some()),
             ("--reinit", !self.reinit.is_empty()),
             ("--freeze", !self.freeze.is_empty()),
+            ("--context-batch-stats", self.context_batch_stats),
         ];
         match given.iter().find(|(_, g)| *g) {
             Some((name, _)) => Err(CliError::input(format!(

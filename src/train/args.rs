@@ -54,6 +54,11 @@ pub struct TrainArgs {
     /// the rest on top of them, e.g. the update block on a fixed encoder). Their BatchNorm running
     /// statistics, if in training mode, still move.
     pub freeze: Vec<String>,
+    /// The context network's (`cnet`'s) BatchNorms normalise with batch statistics (and update
+    /// their running statistics) during training instead of staying frozen at their running
+    /// statistics as IGEV's `freeze_bn` leaves every 2-D BatchNorm (spec §18.4): a departure
+    /// from IGEV, for a network whose running statistics are still those of its initialisation.
+    pub context_batch_stats: bool,
 }
 
 /// The two settings of the procedural scenes that a run may change (the rest are the defaults of
@@ -110,6 +115,7 @@ impl TrainArgs {
             init: None,
             reinit: Vec::new(),
             freeze: Vec::new(),
+            context_batch_stats: false,
         }
     }
 
@@ -174,6 +180,7 @@ impl TrainArgs {
             "init": self.init.as_ref().map(|p| p.display().to_string()),
             "reinit": self.reinit,
             "freeze": self.freeze,
+            "context_batch_stats": self.context_batch_stats,
         })
     }
 
@@ -243,6 +250,12 @@ impl TrainArgs {
             freeze: match value.get("freeze") {
                 Some(names) => string_list(names, "freeze")?,
                 None => Vec::new(),
+            },
+            context_batch_stats: match value.get("context_batch_stats") {
+                Some(v) => v
+                    .as_bool()
+                    .ok_or("training settings: `context_batch_stats` is not a boolean")?,
+                None => false,
             },
         })
     }

@@ -129,13 +129,12 @@ fn validate_all(
     Ok(())
 }
 
-/// [`score`] in evaluation mode, back to training mode after with the 2-D BatchNorms frozen again
-/// (IGEV re-applies `freeze_bn` after every validation, spec §18.4).
+/// [`score`] in evaluation mode, back to the training mode after (IGEV re-applies `freeze_bn`
+/// after every validation, spec §18.4).
 fn evaluate(trainer: &Trainer, set: &ValidationSet, iters: usize) -> (f64, f64) {
     let net = &trainer.net;
     net.set_training(false);
     let scores = score(net, set, iters);
-    net.set_training(true);
-    net.freeze_batch_norms_2d();
+    trainer.training_mode();
     scores
 }

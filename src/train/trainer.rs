@@ -74,8 +74,6 @@ impl Trainer {
 
     /// A run at step `step` with the given weights (the optimiser state is restored separately).
     pub(super) fn resume(net: Dmio<f32>, args: TrainArgs, step: u64) -> Self {
-        net.set_training(true);
-        net.freeze_batch_norms_2d();
         let trained = net
             .parameters()
             .into_iter()
@@ -86,12 +84,25 @@ impl Trainer {
             max_lr: args.lr,
             ..OneCycle::igev(args.steps)
         };
-        Self {
+        let trainer = Self {
             net,
             args,
             optimizer,
             schedule,
             step,
+        };
+        trainer.training_mode();
+        trainer
+    }
+
+    /// Puts the network in its mode for training steps: BatchNorms in training mode, then the
+    /// 2-D ones frozen (IGEV's `freeze_bn`, spec §18.4) except, with `context_batch_stats`, the
+    /// context network's.
+    pub(super) fn training_mode(&self) {
+        self.net.set_training(true);
+        self.net.freeze_batch_norms_2d();
+        if self.args.context_batch_stats {
+            self.net.context.cnet.set_training(true);
         }
     }
 

@@ -161,4 +161,16 @@ fn misuse_of_resume_and_out_is_refused() {
         .unwrap();
     assert_eq!(init_on_resume.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&init_on_resume.stderr).contains("--init"));
+    let live_on_resume = dmio()
+        .arg("--resume")
+        .arg(&dir)
+        .arg("--context-batch-stats")
+        .output()
+        .unwrap();
+    assert_eq!(live_on_resume.status.code(), Some(2));
+    let msg = String::from_utf8_lossy(&live_on_resume.stderr);
+    assert!(
+        msg.contains("--context-batch-stats: a resumed run keeps"),
+        "{msg}"
+    );
 }

@@ -307,6 +307,7 @@ fn a_fine_tuning_stage_starts_from_the_given_weights() {
     fields.remove("init");
     fields.remove("reinit");
     fields.remove("freeze");
+    fields.remove("context_batch_stats");
     assert_eq!(TrainArgs::from_json(&old).unwrap(), args());
 }
 
@@ -408,4 +409,55 @@ fn a_run_can_leave_named_modules_untrained() {
     };
     let err = Trainer::new(unknown).err().expect("an unknown module");
     assert!(err.to_string().contains("--freeze features"), "{err}");
+}
+
+/// `context_batch_stats`: in training steps the context network's BatchNorms update their
+/// running statistics (before a pause and after resuming from the checkpoint), while every other
+/// 2-D BatchNorm stays frozen (IGEV's `freeze_bn`); without the setting no 2-D running statistic
+/// moves, the 3-D ones move either way.
+#[test]
+fn a_run_can_let_the_context_network_normalise_with_batch_statistics() {
+    let live = TrainArgs {
+        steps: 4,
+        context_batch_stats: true,
+        ..args()
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let mut first = Trainer::new(live.clone()).unwrap();
+    let start = running_stats(&first);
+    assert_eq!(go(&mut first, dir.path(), Some(2)), Ok(Outcome::Paused));
+    let paused = running_stats(&first);
+    drop(first);
+    let mut second = load_state(&dir.path().join("state.safetensors")).unwrap();
+    assert_eq!(second.args, live);
+    assert_eq!(go(&mut second, dir.path(), None), Ok(Outcome::Finished));
+    let end = running_stats(&second);
+    let moved = |a: &[(String, Vec<u32>)], b: &[(String, Vec<u32>)], prefix: &str| {
+        let pairs = a.iter().zip(b).filter(|((n, _), _)| n.starts_with(prefix));
+        pairs.map(|((_, x), (_, y))| x != y).collect::<Vec<bool>>()
+    };
+    for (from, to) in [(&start, &paused), (&paused, &end)] {
+        let cnet = moved(from, to, "cnet.");
+        assert!(cnet.len() > 10 && cnet.iter().all(|&m| m), "{cnet:?}");
+        let feature = moved(from, to, "feature.");
+        assert!(
+            !feature.is_empty() && feature.iter().all(|&m| !m),
+            "{feature:?}"
+        );
+        assert!(moved(from, to, "cost_agg.").iter().any(|&m| m));
+    }
+
+    let frozen_dir = tempfile::tempdir().unwrap();
+    let mut frozen = Trainer::new(TrainArgs { steps: 2, ..args() }).unwrap();
+    let before = running_stats(&frozen);
+    go(&mut frozen, frozen_dir.path(), None).unwrap();
+    let after = running_stats(&frozen);
+    assert!(moved(&before, &after, "cnet.").iter().all(|&m| !m));
+    assert!(moved(&before, &after, "cost_agg.").iter().any(|&m| m));
+}
+
+/// The BatchNorm running means and variances of `trainer`'s network, as bits, by name.
+fn running_stats(trainer: &Trainer) -> Vec<(String, Vec<u32>)> {
+    let stats = |(name, _): &(String, Vec<u32>)| name.contains(".running_");
+    bits(trainer).into_iter().filter(stats).collect()
 }
