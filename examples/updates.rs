@@ -9,6 +9,9 @@
 //! Prints, in quarter-size pixels:
 //! - EPE and bad-2 of the initial disparity `D0` (Eq. 3) and after each of the `N = 8` updates,
 //!   with the mean change each update makes;
+//! - how `D0`'s errors split between those within 2 px, those an update can see (within the
+//!   finest level of the geometry lookup: radius 4 cells at 1/4 resolution, 16 px; the coarser
+//!   level reaches 32) and those beyond it;
 //! - the first update's answer when its disparity input is `D0` shifted by −8 … +8 px: an update
 //!   that reads its geometry lookup moves its output against the shift (the bridge rule's
 //!   `D0 + v` stays put only if `v` ignores the state);
@@ -57,6 +60,12 @@ fn main() -> Result<(), Box<dyn Error>> {
             .map_or(0.0, |p| mean_abs_diff(p, &disp) * 4.0);
         let (epe, bad2) = truth.score(&disp);
         println!("{label:9}: EPE {epe:.3} px, bad-2 {bad2:5.2} %, mean change {change:.3} px");
+        if previous.is_none() {
+            let [near, seen, beyond] = truth.reach(&disp);
+            println!(
+                "  D0 errors: {near:.1} % within 2 px, {seen:.1} % 2-16 px, {beyond:.1} % beyond"
+            );
+        }
         previous = Some(disp);
     });
     probe_first_update(&net, &left, &right, &truth);
@@ -87,6 +96,25 @@ impl Truth {
             }
         }
         (sum / count as f64, 100.0 * bad as f64 / count as f64)
+    }
+
+    /// Shares (%) of the valid pixels whose error is at most 2 px, 2–16 px (the lookup's reach:
+    /// its finest level, radius 4 at 1/4 resolution) and more than 16 px, in quarter-size pixels.
+    fn reach(&self, disp: &Tensor<f32>) -> [f64; 3] {
+        let mut counts = [0usize; 3];
+        let it = disp
+            .data()
+            .iter()
+            .zip(self.gt.data())
+            .zip(self.valid.data());
+        for ((&d, &g), &v) in it {
+            if v > 0.5 && g.is_finite() {
+                let e = 4.0 * (d - g).abs();
+                counts[usize::from(e > 2.0) + usize::from(e > 16.0)] += 1;
+            }
+        }
+        let total = counts.iter().sum::<usize>() as f64;
+        counts.map(|c| 100.0 * c as f64 / total)
     }
 }
 
