@@ -11,7 +11,11 @@
 //!   with the mean change each update makes;
 //! - how `D0`'s errors split between those within 2 px, those an update can see (within the
 //!   finest level of the geometry lookup: radius 4 cells at 1/4 resolution, 16 px; the coarser
-//!   level reaches 32) and those beyond it;
+//!   level reaches 32) and those beyond it, and the EPE and bad-2 of the winner-take-all
+//!   disparity of the all-pairs correlation `C_A` (Eq. 4) that the lookup samples: how well its
+//!   matching descriptors match on their own (also by cosine similarity; against the
+//!   normalised cross-correlation of the images' 4×4 blocks, which learns nothing; and at the end
+//!   on 4 procedural validation scenes);
 //! - the first update's answer when its disparity input is `D0` shifted by −8 … +8 px: an update
 //!   that reads its geometry lookup moves its output against the shift (the bridge rule's
 //!   `D0 + v` stays put only if `v` ignores the state);
@@ -21,12 +25,13 @@
 //!   (spec §12; a bias of 20 holds a sigmoid gate at 0 or 1 whatever the GRU's input).
 
 use dmio::autograd::{Tape, Var};
+use dmio::data::{Photos, SceneGenerator, SceneParams};
 use dmio::dmio::bridge::inference_time;
-use dmio::dmio::model::{Dmio, Stage};
+use dmio::dmio::model::{Dmio, Encoded, Stage};
 use dmio::eval::downscale::downscale_ground_truth;
 use dmio::layers::Module;
 use dmio::tensor::Tensor;
-use dmio::train::validation::aloe_set;
+use dmio::train::validation::{aloe_set, procedural_set};
 use std::error::Error;
 use std::path::Path;
 
@@ -34,6 +39,8 @@ use std::path::Path;
 const ITERS: usize = 8;
 /// The crop of the quarter-size pair (277×320).
 const CROP: (usize, usize) = (256, 320);
+/// Procedural validation scenes for the matching measure.
+const SCENES: usize = 4;
 /// Shifts of the first update's disparity input, in 1/4-resolution units (4 px each).
 const SHIFTS: [f32; 7] = [-2.0, -1.0, -0.5, 0.0, 0.5, 1.0, 2.0];
 
@@ -52,7 +59,14 @@ fn main() -> Result<(), Box<dyn Error>> {
     let mut previous: Option<Tensor<f32>> = None;
     net.infer_aligned_observed(&left, &right, ITERS, &mut |stage| {
         let (label, disp) = match stage {
-            Stage::Encoded(enc) => ("D0".to_string(), enc.volumes.d0.value().clone()),
+            Stage::Encoded(enc) => {
+                let names = ["C_A", "cosine", "4×4 NCC"];
+                for (name, wta) in names.into_iter().zip(winners(&net, enc, &left, &right)) {
+                    let (epe, bad2) = truth.score(&wta);
+                    println!("{name} winner-take-all: EPE {epe:.3} px, bad-2 {bad2:5.2} %");
+                }
+                ("D0".to_string(), enc.volumes.d0.value().clone())
+            }
             Stage::Iteration { k, disp, .. } => (format!("update {}", k + 1), disp.clone()),
         };
         let change = previous
@@ -69,7 +83,75 @@ fn main() -> Result<(), Box<dyn Error>> {
         previous = Some(disp);
     });
     probe_first_update(&net, &left, &right, &truth);
+    procedural_matching(&net)
+}
+
+/// Bad-2 of the winner-take-all matches and of `D0` on `SCENES` procedural validation scenes
+/// (default layout, 128×256, pooled by scene): how the descriptors match on the kind of data the
+/// models are trained on.
+fn procedural_matching(net: &Dmio<f32>) -> Result<(), Box<dyn Error>> {
+    let generator = SceneGenerator::new(SceneParams::default(), Photos::bundled()?)?;
+    let mut sums = [0.0; 4];
+    for pair in &procedural_set(&generator, SCENES).pairs {
+        let (gt, valid) = downscale_ground_truth(&pair.disparity, &pair.valid, 4);
+        let truth = Truth { gt, valid };
+        net.infer_aligned_observed(&pair.left, &pair.right, 1, &mut |stage| {
+            if let Stage::Encoded(enc) = stage {
+                let [raw, cosine, ncc] = winners(net, enc, &pair.left, &pair.right);
+                let found = [&raw, &cosine, &ncc, enc.volumes.d0.value()];
+                for (sum, disp) in sums.iter_mut().zip(found) {
+                    *sum += truth.score(disp).1 / SCENES as f64;
+                }
+            }
+        });
+    }
+    let [raw, cosine, ncc, d0] = sums;
+    println!(
+        "{SCENES} procedural scenes, bad-2: C_A winner-take-all {raw:.2} %, cosine {cosine:.2} %, \
+         4×4 NCC {ncc:.2} %, D0 {d0:.2} %"
+    );
     Ok(())
+}
+
+/// The winner-take-all disparities of the encoded pair's matching descriptors, by their all-pairs
+/// correlation `C_A` and by cosine similarity, and, as a reference that learns nothing, of the
+/// images' 4×4 blocks by normalised cross-correlation.
+fn winners(
+    net: &Dmio<f32>,
+    enc: &Encoded<f32>,
+    left_image: &Tensor<f32>,
+    right_image: &Tensor<f32>,
+) -> [Tensor<f32>; 3] {
+    let levels = net.config.disparity_levels();
+    let [left, right] = &enc.descriptors;
+    let unit = |f: &Tensor<f32>| Var::constant(unit_columns(f));
+    let blocks = |image: &Tensor<f32>| unit(&centred_blocks(image));
+    [
+        correlation_winners(left, right, levels),
+        correlation_winners(&unit(left.value()), &unit(right.value()), levels),
+        correlation_winners(&blocks(left_image), &blocks(right_image), levels),
+    ]
+}
+
+/// Each 4×4 block of `image [1, 3, H, W]` as one descriptor of its 48 values less their mean:
+/// `[1, 48, H/4, W/4]` (with [`unit_columns`], a normalised cross-correlation window).
+fn centred_blocks(image: &Tensor<f32>) -> Tensor<f32> {
+    let &[_, c, hh, ww] = image.shape() else {
+        unreachable!("images are [1, 3, H, W]")
+    };
+    let (h, w, k) = (hh / 4, ww / 4, 16 * c);
+    let pixels = image.data();
+    let value = |ch: usize, y: usize, x: usize| pixels[(ch * hh + y) * ww + x];
+    let raw = Tensor::from_fn(&[1, k, h, w], |i| {
+        let (j, cell) = (i / (h * w), i % (h * w));
+        let (y, x) = (4 * (cell / w) + (j % 16) / 4, 4 * (cell % w) + j % 4);
+        value(j / 16, y, x)
+    });
+    let d = raw.data();
+    let means: Vec<f32> = (0..h * w)
+        .map(|p| (0..k).map(|j| d[j * h * w + p]).sum::<f32>() / k as f32)
+        .collect();
+    Tensor::from_fn(raw.shape(), |i| d[i] - means[i % (h * w)])
 }
 
 /// The ground truth at 1/4 resolution (in 1/4 units) and its validity.
@@ -116,6 +198,39 @@ impl Truth {
         let total = counts.iter().sum::<usize>() as f64;
         counts.map(|c| 100.0 * c as f64 / total)
     }
+}
+
+/// Per pixel of `left, right [1, C, h, w]`, the disparity `x − x'` (1/4 units) of the
+/// right-image column `x'` in `x − levels < x' ≤ x` whose all-pairs correlation is largest:
+/// `[1, 1, h, w]`.
+fn correlation_winners(left: &Var<f32>, right: &Var<f32>, levels: usize) -> Tensor<f32> {
+    let corr = left.all_pairs_correlation(right);
+    let &[_, h, w, _] = corr.shape() else {
+        unreachable!("C_A is [B, h, w, w]")
+    };
+    let rows = corr.value().data();
+    Tensor::from_fn(&[1, 1, h, w], |i| {
+        let (row, x) = (&rows[i * w..(i + 1) * w], i % w);
+        let best = (x.saturating_sub(levels - 1)..=x)
+            .max_by(|&a, &b| row[a].total_cmp(&row[b]))
+            .expect("a column");
+        (x - best) as f32
+    })
+}
+
+/// `f [1, C, h, w]` with each pixel's descriptor scaled to unit length (the cosine similarity's
+/// factors; a zero descriptor stays zero).
+fn unit_columns(f: &Tensor<f32>) -> Tensor<f32> {
+    let &[_, c, h, w] = f.shape() else {
+        unreachable!("descriptors are [1, C, h, w]")
+    };
+    let d = f.data();
+    let norms: Vec<f32> = (0..h * w)
+        .map(|p| (0..c).map(|k| d[k * h * w + p].powi(2)).sum::<f32>().sqrt())
+        .collect();
+    Tensor::from_fn(f.shape(), |i| {
+        d[i] / norms[i % (h * w)].max(f32::MIN_POSITIVE)
+    })
 }
 
 /// The first update from shifted states, and the update block's saturation at `D0`.
