@@ -14,6 +14,11 @@
 //! - `--hide-state`: the block's disparity input is zero, so it can neither smooth `e` away nor use
 //!   a prior on the disparity range: the geometry lookup is its only clue.
 //! - `--no-lookup`: the lookup is zero (the control).
+//! - `--ncc-correlation`: the lookup's all-pairs correlation built from the images' 4×4 blocks
+//!   (their normalised cross-correlation, which learns nothing) instead of the model's matching
+//!   descriptors, the geometry taps unchanged: would the block read a correlation that matches?
+//!   `--oracle-correlation`: one built from the ground truth instead, which peaks (a hat of width
+//!   one column) exactly at the true match: the best a correlation could offer.
 //! - `--rule bridge`: the bridge update (spec §15.3 teacher-forced in training, §15.4 at
 //!   inference) instead of IGEV's residual rule (§15.1, no time embedding); `bridge-self-fed`:
 //!   each training iteration fed the previous prediction, as the bundled model was trained.
@@ -30,6 +35,9 @@
 //! and of every iteration, the context gate bias `|c_z|` and the share of saturated (`|h| > 0.99`)
 //! initial hidden units per level, and the disparity head's live share.
 
+#[path = "common/matching.rs"]
+mod matching;
+
 use clap::{Parser, ValueEnum};
 use dmio::autograd::{Tape, Var};
 use dmio::data::{Photos, SceneGenerator, SceneParams};
@@ -37,6 +45,7 @@ use dmio::dmio::bridge::{
     bridge_state, inference_time, sequence_weights, training_times, BridgeForm, Schedule,
 };
 use dmio::dmio::context::{Context, ContextNetwork};
+use dmio::dmio::geometry::GeometryVolume;
 use dmio::dmio::model::{ground_truth_quarter, normalise, Dmio, Encoded};
 use dmio::dmio::update::UpdateBlock;
 use dmio::layers::loss::ssim_loss_masked;
@@ -44,6 +53,7 @@ use dmio::layers::optim::{clip_grad_norm, AdamW, AdamWConfig};
 use dmio::layers::{Entry, Module};
 use dmio::tensor::random::{rng, SeededRng};
 use dmio::tensor::Tensor;
+use matching::block_descriptors;
 use rand::Rng;
 use std::error::Error;
 
@@ -70,6 +80,10 @@ struct Settings {
     hide_state: bool,
     #[arg(long)]
     no_lookup: bool,
+    #[arg(long)]
+    ncc_correlation: bool,
+    #[arg(long, conflicts_with = "ncc_correlation")]
+    oracle_correlation: bool,
     #[arg(long, num_args = 2, default_values_t = [64, 128])]
     size: Vec<usize>,
     #[arg(long, default_value_t = 80.0)]
@@ -187,9 +201,18 @@ fn main() -> Result<(), Box<dyn Error>> {
     let generator = SceneGenerator::new(scenes, Photos::bundled()?)?;
     let encode = |seed: u64, index: u64| {
         let batch = generator.batch(seed, index * s.batch as u64, s.batch);
-        let enc = net.encode(&Tape::inference(), &batch.left, &batch.right, false);
+        let mut enc = net.encode(&Tape::inference(), &batch.left, &batch.right, false);
+        if s.ncc_correlation {
+            let blocks = |images: &Tensor<f32>| Var::constant(block_descriptors(images));
+            let (left, right) = (blocks(&batch.left), blocks(&batch.right));
+            enc.geometry = GeometryVolume::new(&enc.volumes.geometry, &left, &right);
+        }
         let d0 = enc.volumes.d0.value().clone();
         let gt4 = ground_truth_quarter(&batch.disparity, &batch.valid, &d0, net.config.max_disp);
+        if s.oracle_correlation {
+            let (left, right) = oracle_descriptors(&gt4);
+            enc.geometry = GeometryVolume::new(&enc.volumes.geometry, &left, &right);
+        }
         let left = Var::constant(normalise(&batch.left));
         Fixed { enc, left, gt4 }
     };
@@ -236,6 +259,26 @@ fn main() -> Result<(), Box<dyn Error>> {
         }
     }
     Ok(())
+}
+
+/// Descriptors whose all-pairs correlation is, per left pixel `x`, a hat of width one column at
+/// the true match `x − Dgt4` (`gt4 [B, 1, h, w]`, 1/4 units): the left descriptor holds the
+/// linear-interpolation weights of that column, the right one is the one-hot of its own column.
+fn oracle_descriptors(gt4: &Tensor<f32>) -> (Var<f32>, Var<f32>) {
+    let &[b, _, h, w] = gt4.shape() else {
+        unreachable!("Dgt4 is [B, 1, h, w]")
+    };
+    let gt = gt4.data();
+    let left = Tensor::from_fn(&[b, w, h, w], |i| {
+        let (n, column, cell) = (i / (w * h * w), (i / (h * w)) % w, i % (h * w));
+        let target = (cell % w) as f32 - gt[n * h * w + cell];
+        (1.0 - (column as f32 - target).abs()).max(0.0)
+    });
+    let right = Tensor::from_fn(&[b, w, h, w], |i| {
+        let (column, cell) = ((i / (h * w)) % w, i % (h * w));
+        f32::from(u8::from(cell % w == column))
+    });
+    (Var::constant(left), Var::constant(right))
 }
 
 impl Harness<'_> {

@@ -24,6 +24,9 @@
 //!   after the update, and the mean size of the context network's gate biases `cz, cr, cq`
 //!   (spec §12; a bias of 20 holds a sigmoid gate at 0 or 1 whatever the GRU's input).
 
+#[path = "common/matching.rs"]
+mod matching;
+
 use dmio::autograd::{Tape, Var};
 use dmio::data::{Photos, SceneGenerator, SceneParams};
 use dmio::dmio::bridge::inference_time;
@@ -32,6 +35,7 @@ use dmio::eval::downscale::downscale_ground_truth;
 use dmio::layers::Module;
 use dmio::tensor::Tensor;
 use dmio::train::validation::{aloe_set, procedural_set};
+use matching::{block_descriptors, unit_columns};
 use std::error::Error;
 use std::path::Path;
 
@@ -125,33 +129,12 @@ fn winners(
     let levels = net.config.disparity_levels();
     let [left, right] = &enc.descriptors;
     let unit = |f: &Tensor<f32>| Var::constant(unit_columns(f));
-    let blocks = |image: &Tensor<f32>| unit(&centred_blocks(image));
+    let blocks = |image: &Tensor<f32>| Var::constant(block_descriptors(image));
     [
         correlation_winners(left, right, levels),
         correlation_winners(&unit(left.value()), &unit(right.value()), levels),
         correlation_winners(&blocks(left_image), &blocks(right_image), levels),
     ]
-}
-
-/// Each 4×4 block of `image [1, 3, H, W]` as one descriptor of its 48 values less their mean:
-/// `[1, 48, H/4, W/4]` (with [`unit_columns`], a normalised cross-correlation window).
-fn centred_blocks(image: &Tensor<f32>) -> Tensor<f32> {
-    let &[_, c, hh, ww] = image.shape() else {
-        unreachable!("images are [1, 3, H, W]")
-    };
-    let (h, w, k) = (hh / 4, ww / 4, 16 * c);
-    let pixels = image.data();
-    let value = |ch: usize, y: usize, x: usize| pixels[(ch * hh + y) * ww + x];
-    let raw = Tensor::from_fn(&[1, k, h, w], |i| {
-        let (j, cell) = (i / (h * w), i % (h * w));
-        let (y, x) = (4 * (cell / w) + (j % 16) / 4, 4 * (cell % w) + j % 4);
-        value(j / 16, y, x)
-    });
-    let d = raw.data();
-    let means: Vec<f32> = (0..h * w)
-        .map(|p| (0..k).map(|j| d[j * h * w + p]).sum::<f32>() / k as f32)
-        .collect();
-    Tensor::from_fn(raw.shape(), |i| d[i] - means[i % (h * w)])
 }
 
 /// The ground truth at 1/4 resolution (in 1/4 units) and its validity.
@@ -215,21 +198,6 @@ fn correlation_winners(left: &Var<f32>, right: &Var<f32>, levels: usize) -> Tens
             .max_by(|&a, &b| row[a].total_cmp(&row[b]))
             .expect("a column");
         (x - best) as f32
-    })
-}
-
-/// `f [1, C, h, w]` with each pixel's descriptor scaled to unit length (the cosine similarity's
-/// factors; a zero descriptor stays zero).
-fn unit_columns(f: &Tensor<f32>) -> Tensor<f32> {
-    let &[_, c, h, w] = f.shape() else {
-        unreachable!("descriptors are [1, C, h, w]")
-    };
-    let d = f.data();
-    let norms: Vec<f32> = (0..h * w)
-        .map(|p| (0..c).map(|k| d[k * h * w + p].powi(2)).sum::<f32>().sqrt())
-        .collect();
-    Tensor::from_fn(f.shape(), |i| {
-        d[i] / norms[i % (h * w)].max(f32::MIN_POSITIVE)
     })
 }
 
