@@ -75,6 +75,10 @@ pub struct TrainCliArgs {
     /// instead of IGEV's freeze_bn, which keeps every 2-D BatchNorm at its running statistics.
     #[arg(long)]
     pub context_batch_stats: bool,
+    /// Add the matching loss with this weight: the cross-entropy of the matching descriptors'
+    /// correlation over each pixel's disparity range at its true match (not the paper's loss).
+    #[arg(long, value_name = "WEIGHT")]
+    pub matching_loss: Option<f64>,
     /// Output folder (created; must not hold a run already).
     #[arg(long, required_unless_present = "resume")]
     pub out: Option<PathBuf>,
@@ -139,6 +143,7 @@ impl TrainCliArgs {
         a.reinit = self.reinit.clone();
         a.freeze = self.freeze.clone();
         a.context_batch_stats = self.context_batch_stats;
+        a.matching_loss = self.matching_loss.unwrap_or(a.matching_loss);
         if a.seed == VALIDATION_SEED {
             return Err(CliError::input(format!(
                 "--seed {VALIDATION_SEED} is the validation scenes' seed"
@@ -168,6 +173,7 @@ impl TrainCliArgs {
             ("--reinit", !self.reinit.is_empty()),
             ("--freeze", !self.freeze.is_empty()),
             ("--context-batch-stats", self.context_batch_stats),
+            ("--matching-loss", self.matching_loss.is_some()),
         ];
         match given.iter().find(|(_, g)| *g) {
             Some((name, _)) => Err(CliError::input(format!(

@@ -63,6 +63,12 @@ impl<T: Float> GeometryVolume<T> {
         }
     }
 
+    /// The all-pairs correlation `C_A` at level 0 (Eq. (4)): `[B·h·w, w]`, row
+    /// `m = (b·h + y)·w + x` the left pixel, column the right image's `x'`.
+    pub fn correlation(&self) -> &Var<T> {
+        &self.correlation[0]
+    }
+
     /// Number of lookup channels: `levels · (2r + 1) · (G + 1)`.
     pub fn channels(&self) -> usize {
         let groups = self.geometry[0].shape()[1];

@@ -1,5 +1,6 @@
 //! Masked losses (spec §17): smooth-L1, L1 and SSIM, each averaged over the valid pixels of a
-//! 0/1 mask.
+//! 0/1 mask; and a soft cross-entropy over rows of classes (the optional matching loss,
+//! `dmio::loss::matching_loss`), averaged over the valid rows.
 //!
 //! Every loss is the **pooled** mean over the valid pixels of the whole batch (IGEV's
 //! `sequence_loss`, spec §17.1), written as `Σ mask·ℓ / max(Σ mask, 1)`: an empty mask gives a
@@ -148,4 +149,47 @@ fn ssim_map<T: Float>(p: &Var<T>, g: &Var<T>) -> Var<T> {
         .add_scalar(c1)
         .mul(&var_p.add(&var_g).add_scalar(c2));
     numerator.div(&denominator)
+}
+
+/// What the disallowed classes' logits are shifted by in [`soft_cross_entropy_masked`]: far
+/// enough below any logit that `exp` of the difference is exactly 0 in f32 and f64, finite so
+/// that `0·shifted` stays 0.
+const DISALLOWED: f64 = -1e30;
+
+/// The cross-entropy of soft targets over the allowed classes of each row, pooled over the valid
+/// rows: for `logits [M, K]`, a 0/1 `allowed [M, K]`, targets `target [M, K]` (probabilities over
+/// the allowed classes of a row) and a 0/1 row `mask [M]`,
+/// `ℓ_m = −Σ_k target[m, k] · log softmax_{allowed}(logits[m])_k`, where the softmax runs over the
+/// row's allowed classes only, and the loss is `Σ mask·ℓ / max(Σ mask, 1)`. Targets of invalid rows
+/// and of disallowed classes never reach the result.
+pub fn soft_cross_entropy_masked<T: Float>(
+    logits: &Var<T>,
+    allowed: &Tensor<T>,
+    target: &Tensor<T>,
+    mask: &Tensor<T>,
+) -> Var<T> {
+    let shape = logits.shape().to_vec();
+    assert!(
+        shape.len() == 2 && allowed.shape() == shape && target.shape() == shape,
+        "soft_cross_entropy_masked: logits {shape:?}, allowed {:?} and targets {:?} must all be \
+         [M, K]",
+        allowed.shape(),
+        target.shape()
+    );
+    let classes = shape[1];
+    let (on, row_valid) = (allowed.data(), mask.data());
+    let shift = Tensor::from_fn(&shape, |i| match on[i] > T::zero() {
+        true => T::zero(),
+        false => lit(DISALLOWED),
+    });
+    let kept = Tensor::from_fn(&shape, |i| {
+        match on[i] > T::zero() && row_valid[i / classes] > T::zero() {
+            true => target.data()[i],
+            false => T::zero(),
+        }
+    });
+    let log_p = logits.add(&Var::constant(shift)).log_softmax(-1);
+    // ℓ_m [M]
+    let per_row = log_p.mul(&Var::constant(kept)).sum(&[-1], false).neg();
+    masked_mean(&per_row, mask)
 }

@@ -59,6 +59,10 @@ pub struct TrainArgs {
     /// statistics as IGEV's `freeze_bn` leaves every 2-D BatchNorm (spec §18.4): a departure
     /// from IGEV, for a network whose running statistics are still those of its initialisation.
     pub context_batch_stats: bool,
+    /// Weight of the matching loss (`dmio::loss::matching_loss`) added to the loss of spec §17:
+    /// a departure from the paper that asks the matching descriptors to match on their own;
+    /// 0 (the default) leaves it out.
+    pub matching_loss: f64,
 }
 
 /// The two settings of the procedural scenes that a run may change (the rest are the defaults of
@@ -116,6 +120,7 @@ impl TrainArgs {
             reinit: Vec::new(),
             freeze: Vec::new(),
             context_batch_stats: false,
+            matching_loss: 0.0,
         }
     }
 
@@ -147,6 +152,12 @@ impl TrainArgs {
         if !(lo.is_finite() && hi.is_finite() && 0.0 < lo && lo <= hi) {
             return Err(format!(
                 "--shape-radius {lo} {hi}: must be a range 0 < LO <= HI"
+            ));
+        }
+        let weight = self.matching_loss;
+        if !(weight.is_finite() && weight >= 0.0) {
+            return Err(format!(
+                "--matching-loss {weight}: must be a number of at least 0"
             ));
         }
         Ok(())
@@ -181,6 +192,7 @@ impl TrainArgs {
             "reinit": self.reinit,
             "freeze": self.freeze,
             "context_batch_stats": self.context_batch_stats,
+            "matching_loss": self.matching_loss,
         })
     }
 
@@ -256,6 +268,12 @@ impl TrainArgs {
                     .as_bool()
                     .ok_or("training settings: `context_batch_stats` is not a boolean")?,
                 None => false,
+            },
+            matching_loss: match value.get("matching_loss") {
+                Some(v) => v
+                    .as_f64()
+                    .ok_or("training settings: `matching_loss` is not a number")?,
+                None => 0.0,
             },
         })
     }

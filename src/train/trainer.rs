@@ -7,7 +7,7 @@ use super::TrainError;
 use crate::autograd::{zero_grad, Tape};
 use crate::dmio::bridge::training_times;
 use crate::dmio::config::{Config, TrainingMode, UpdateRule};
-use crate::dmio::loss::{total_loss_filled, valid_mask};
+use crate::dmio::loss::{matching_loss, total_loss_filled, valid_mask};
 use crate::dmio::model::Dmio;
 use crate::layers::optim::{clip_grad_norm, AdamW, AdamWConfig};
 use crate::layers::schedule::OneCycle;
@@ -24,7 +24,7 @@ const TIMES_STREAM: u64 = 0x7431;
 pub struct StepStats {
     /// The step's index (0-based: the first step is 0).
     pub step: u64,
-    /// The total loss of spec §17.5.
+    /// The total loss of spec §17.5 (with the matching loss, if the run adds it).
     pub loss: f64,
     /// End-point error of the last full-resolution prediction over the valid pixels.
     pub epe: f64,
@@ -137,8 +137,14 @@ impl Trainer {
             .train_forward(&tape, l, r, target.0, target.1, iters, &times);
         let max_disp = self.net.config.max_disp;
         let (gt, valid) = (&batch.disparity, &batch.valid);
-        let loss = total_loss_filled(&out.d0_full, &out.disp_full, gt, valid, target, max_disp);
-        let value = loss.total.value().item() as f64;
+        let mut loss =
+            total_loss_filled(&out.d0_full, &out.disp_full, gt, valid, target, max_disp).total;
+        if self.args.matching_loss > 0.0 {
+            let correlation = out.encoded.geometry.correlation();
+            let matching = matching_loss(correlation, gt, valid, max_disp);
+            loss = loss.add(&matching.mul_scalar(self.args.matching_loss as f32));
+        }
+        let value = loss.value().item() as f64;
         let last = out.disp_full.last().expect("at least one iteration");
         let epe = end_point_error(last.value(), &batch.disparity, &batch.valid, max_disp);
         let params = self.optimizer.params().to_vec();
@@ -147,7 +153,7 @@ impl Trainer {
         if !value.is_finite() {
             return Err(TrainError::NotFinite { step, what: "loss" });
         }
-        loss.total.backward();
+        loss.backward();
         drop(out);
         let grad_norm = clip_grad_norm(&params, self.args.clip);
         if !grad_norm.is_finite() {

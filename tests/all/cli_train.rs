@@ -152,6 +152,7 @@ fn misuse_of_resume_and_out_is_refused() {
         "--reinit nowhere",
     );
     refused(&["--freeze", "nowhere"], "--freeze nowhere");
+    refused(&["--matching-loss", "NaN"], "--matching-loss NaN");
     let init_on_resume = dmio()
         .arg("--resume")
         .arg(&dir)
@@ -171,6 +172,18 @@ fn misuse_of_resume_and_out_is_refused() {
     let msg = String::from_utf8_lossy(&live_on_resume.stderr);
     assert!(
         msg.contains("--context-batch-stats: a resumed run keeps"),
+        "{msg}"
+    );
+    let matching_on_resume = dmio()
+        .arg("--resume")
+        .arg(&dir)
+        .args(["--matching-loss", "1"])
+        .output()
+        .unwrap();
+    assert_eq!(matching_on_resume.status.code(), Some(2));
+    let msg = String::from_utf8_lossy(&matching_on_resume.stderr);
+    assert!(
+        msg.contains("--matching-loss: a resumed run keeps"),
         "{msg}"
     );
 }

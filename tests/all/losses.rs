@@ -11,7 +11,7 @@ use dmio::layers::loss::{l1_masked, smooth_l1_masked, ssim_loss_masked};
 use dmio::tensor::random::{rng, uniform};
 use dmio::tensor::Tensor;
 
-op_case_tests!(dmio::check::cases::loss::cases; smooth_l1_masked, l1_masked, ssim_masked);
+op_case_tests!(dmio::check::cases::loss::cases; smooth_l1_masked, l1_masked, ssim_masked, soft_cross_entropy_masked);
 
 type Loss = fn(&dmio::autograd::Var<f64>, &Tensor<f64>, &Tensor<f64>) -> dmio::autograd::Var<f64>;
 
@@ -129,4 +129,59 @@ fn the_filled_ground_truth_reaches_only_the_ssim_term() {
     assert_eq!(plain.sequence.value().item(), other.sequence.value().item());
     let (a, b) = (plain.ssim.value().item(), other.ssim.value().item());
     assert!((a - b).abs() > 1e-3, "SSIM term did not change: {a} vs {b}");
+}
+
+/// The matching targets of one row of eight 1/4-resolution pixels (max_disp 32: 8 levels), each
+/// case worked out by hand: the match `x − gt/4` split between its two columns, pixels whose
+/// match leaves the image or the range, or whose ground truth is invalid, left out.
+#[test]
+fn matching_targets_put_the_true_match_between_its_two_columns() {
+    use dmio::dmio::loss::matching_targets;
+    // gt[0, 4x] per x: match −0.5 (outside), 1, NaN, 1.75, d < 0, masked, d = 7.5 > 7, 0.
+    let row = [2.0, 0.0, f64::NAN, 5.0, -4.0, 20.0, 30.0, 28.0];
+    let (gt, valid) = (
+        Tensor::from_fn(&[1, 1, 4, 32], |i| match i % 4 {
+            0 if i < 32 => row[i / 4],
+            _ => 1.0,
+        }),
+        Tensor::from_fn(&[1, 1, 4, 32], |i| if i == 20 { 0.0 } else { 1.0 }),
+    );
+    let t = matching_targets(&gt, &valid, 32);
+    assert_eq!(t.valid.data(), [0., 1., 0., 1., 0., 0., 0., 1.]);
+    let row_of = |x: &Tensor<f64>, m: usize| x.data()[8 * m..8 * m + 8].to_vec();
+    assert_eq!(row_of(&t.target, 1), [0., 1., 0., 0., 0., 0., 0., 0.]);
+    assert_eq!(row_of(&t.target, 3), [0., 0.25, 0.75, 0., 0., 0., 0., 0.]);
+    assert_eq!(row_of(&t.target, 7), [1., 0., 0., 0., 0., 0., 0., 0.]);
+    assert_eq!(row_of(&t.allowed, 0), [1., 0., 0., 0., 0., 0., 0., 0.]);
+    assert_eq!(row_of(&t.allowed, 3), [1., 1., 1., 1., 0., 0., 0., 0.]);
+    assert_eq!(row_of(&t.allowed, 7), [1.; 8]);
+}
+
+/// With a constant correlation every allowed column is equally likely, so each counted pixel's
+/// cross-entropy is `ln(columns in its range)`: pixels 1, 3, 7 of the row above have 2, 4 and 8,
+/// so the loss is `(ln 2 + ln 4 + ln 8)/3 = 2 ln 2`; the gradient vanishes outside the ranges.
+#[test]
+fn a_constant_correlation_costs_the_log_of_the_range() {
+    use dmio::dmio::loss::matching_loss;
+    let row = [2.0, 0.0, f64::NAN, 5.0, -4.0, 20.0, 30.0, 28.0];
+    let gt = Tensor::from_fn(&[1, 1, 4, 32], |i| if i < 32 { row[i / 4] } else { 1.0 });
+    let valid = Tensor::from_fn(&[1, 1, 4, 32], |i| if i == 20 { 0.0 } else { 1.0 });
+    let tape = Tape::new();
+    let correlation = tape.leaf(Tensor::from_fn(&[8, 8], |_| 3.5));
+    let loss = matching_loss(&correlation, &gt, &valid, 32);
+    let want = 2.0 * std::f64::consts::LN_2;
+    let got = loss.value().item();
+    assert!((got - want).abs() < 1e-14, "{got} vs {want}");
+    let grads = loss.backward();
+    let g = grads.get(&correlation).expect("gradient");
+    // Row 3: softmax 1/4 on columns 0..4, target (0, 0.25, 0.75, 0); gradient (p − t)/3.
+    let row3 = &g.data()[24..32];
+    let want3 = [0.25, 0.0, -0.5, 0.25, 0.0, 0.0, 0.0, 0.0].map(|v: f64| v / 3.0);
+    for (got, want) in row3.iter().zip(want3) {
+        assert!((got - want).abs() < 1e-15, "{row3:?}");
+    }
+    assert!(
+        g.data()[16..24].iter().all(|&v| v == 0.0),
+        "row 2 is not counted"
+    );
 }

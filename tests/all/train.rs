@@ -308,6 +308,7 @@ fn a_fine_tuning_stage_starts_from_the_given_weights() {
     fields.remove("reinit");
     fields.remove("freeze");
     fields.remove("context_batch_stats");
+    fields.remove("matching_loss");
     assert_eq!(TrainArgs::from_json(&old).unwrap(), args());
 }
 
@@ -460,4 +461,49 @@ fn a_run_can_let_the_context_network_normalise_with_batch_statistics() {
 fn running_stats(trainer: &Trainer) -> Vec<(String, Vec<u32>)> {
     let stats = |(name, _): &(String, Vec<u32>)| name.contains(".running_");
     bits(trainer).into_iter().filter(stats).collect()
+}
+
+/// `matching_loss`: with clipping out of the way (so that the step of one parameter depends on
+/// its own gradient alone), one step with the matching loss moves the feature network and the
+/// matching descriptors differently from one without it, and leaves every module that the
+/// all-pairs correlation does not read (cost aggregation, context, update block) exactly where
+/// the step without it leaves them. The weight survives a checkpoint; a negative one is refused.
+#[test]
+fn the_matching_loss_trains_only_what_the_correlation_reads() {
+    let plain = TrainArgs {
+        steps: 1,
+        clip: 1e9,
+        ..args()
+    };
+    let with = TrainArgs {
+        matching_loss: 0.5,
+        ..plain.clone()
+    };
+    let trained = |a: &TrainArgs| {
+        let dir = tempfile::tempdir().unwrap();
+        let mut trainer = Trainer::new(a.clone()).unwrap();
+        go(&mut trainer, dir.path(), None).unwrap();
+        let resumed = load_state(&dir.path().join("state.safetensors")).unwrap();
+        assert_eq!(&resumed.args, a);
+        bits(&trainer)
+    };
+    let (without, with_it) = (trained(&plain), trained(&with));
+    let same = |prefix: &str| {
+        let pairs = without.iter().zip(&with_it);
+        let mut named = pairs.filter(|((n, _), _)| n.starts_with(prefix)).peekable();
+        assert!(named.peek().is_some(), "no {prefix}");
+        named.map(|((_, a), (_, b))| a == b).collect::<Vec<bool>>()
+    };
+    for moved in ["feature.", "desc."] {
+        assert!(same(moved).iter().any(|&s| !s), "{moved} did not change");
+    }
+    for kept in ["cost_agg.", "cnet.", "update_block.", "spx_gru."] {
+        assert!(same(kept).iter().all(|&s| s), "{kept} changed");
+    }
+    let negative = TrainArgs {
+        matching_loss: -1.0,
+        ..args()
+    };
+    let err = Trainer::new(negative).err().expect("a negative weight");
+    assert!(err.to_string().contains("--matching-loss -1"), "{err}");
 }

@@ -13,7 +13,7 @@ import math
 import torch
 import torch.nn.functional as F
 
-from fixture_lib import any_, case
+from fixture_lib import any_, case, wide
 
 
 def loss_mask(shape) -> torch.Tensor:
@@ -70,8 +70,36 @@ def ssim_masked(pred, data_range=4.0):
     return 1.0 - ssim[m].mean()
 
 
+def allowed_classes(shape) -> torch.Tensor:
+    """`allowed_classes` of the Rust file: flat index i is allowed unless (3 i + 1) mod 4 == 0."""
+    idx = torch.arange(math.prod(shape))
+    return ((3 * idx + 1) % 4 != 0).reshape(shape)
+
+
+def class_targets(shape, dtype) -> torch.Tensor:
+    """`class_targets` of the Rust file: ((5 i) mod 7 + 1)/8 at flat index i."""
+    idx = torch.arange(math.prod(shape), dtype=torch.float64)
+    return (((5 * idx) % 7 + 1) / 8.0).reshape(shape).to(dtype)
+
+
+def soft_cross_entropy_masked(logits):
+    """Row by row: torch's log_softmax over the allowed classes only, weighted by the targets,
+    then the mean over the valid rows."""
+    allowed = allowed_classes(logits.shape)
+    target = class_targets(logits.shape, logits.dtype)
+    valid = loss_mask(logits.shape[:1])
+    losses = []
+    for m in range(logits.shape[0]):
+        if valid[m]:
+            keep = allowed[m]
+            log_p = torch.log_softmax(logits[m][keep], dim=0)
+            losses.append(-(target[m][keep] * log_p).sum())
+    return torch.stack(losses).mean()
+
+
 CASES = [
     case("smooth_l1_masked", [any_(2, 1, 5, 6)], smooth_l1_masked),
     case("l1_masked", [any_(2, 1, 5, 6)], l1_masked),
     case("ssim_masked", [any_(2, 1, 12, 13)], ssim_masked),
+    case("soft_cross_entropy_masked", [wide(7, 6)], soft_cross_entropy_masked),
 ]
