@@ -153,37 +153,25 @@ fn misuse_of_resume_and_out_is_refused() {
     );
     refused(&["--freeze", "nowhere"], "--freeze nowhere");
     refused(&["--matching-loss", "NaN"], "--matching-loss NaN");
-    let init_on_resume = dmio()
-        .arg("--resume")
-        .arg(&dir)
-        .arg("--init")
-        .arg(dir.join("model.safetensors"))
-        .output()
-        .unwrap();
-    assert_eq!(init_on_resume.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&init_on_resume.stderr).contains("--init"));
-    let live_on_resume = dmio()
-        .arg("--resume")
-        .arg(&dir)
-        .arg("--context-batch-stats")
-        .output()
-        .unwrap();
-    assert_eq!(live_on_resume.status.code(), Some(2));
-    let msg = String::from_utf8_lossy(&live_on_resume.stderr);
-    assert!(
-        msg.contains("--context-batch-stats: a resumed run keeps"),
-        "{msg}"
+    // A setting given with --resume: exit 2, naming the option.
+    let refused_on_resume = |extra: &[&str], needle: &str| {
+        let out = dmio()
+            .arg("--resume")
+            .arg(&dir)
+            .args(extra)
+            .output()
+            .unwrap();
+        let msg = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{extra:?}: {msg}");
+        assert!(msg.contains(needle), "{msg}");
+    };
+    refused_on_resume(&["--init", model], "--init");
+    refused_on_resume(
+        &["--context-batch-stats"],
+        "--context-batch-stats: a resumed run keeps",
     );
-    let matching_on_resume = dmio()
-        .arg("--resume")
-        .arg(&dir)
-        .args(["--matching-loss", "1"])
-        .output()
-        .unwrap();
-    assert_eq!(matching_on_resume.status.code(), Some(2));
-    let msg = String::from_utf8_lossy(&matching_on_resume.stderr);
-    assert!(
-        msg.contains("--matching-loss: a resumed run keeps"),
-        "{msg}"
+    refused_on_resume(
+        &["--matching-loss", "1"],
+        "--matching-loss: a resumed run keeps",
     );
 }
