@@ -37,6 +37,8 @@ enum Command {
     /// Check another backend: run the inference a reference file describes and compare each
     /// intermediate tensor it holds; exit 1 if any differs by more than --tol.
     Verify(cli::verify::VerifyArgs),
+    /// Average the weights of checkpoints of one network into a new model file.
+    Average(cli::average::AverageArgs),
 }
 
 fn selfcheck(fixtures: Option<PathBuf>) -> ExitCode {
@@ -58,6 +60,7 @@ fn main() -> ExitCode {
         Command::Infer(args) => exit_with(cli::infer::run(&args)),
         Command::Eval(args) => exit_with(cli::eval::run(&args)),
         Command::Train(args) => exit_with(cli::train::run(&args)),
+        Command::Average(args) => exit_with(cli::average::run(&args)),
         Command::Verify(args) => match cli::verify::run(&args) {
             Ok(true) => ExitCode::SUCCESS,
             Ok(false) => ExitCode::FAILURE,

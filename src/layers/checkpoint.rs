@@ -8,7 +8,7 @@
 //! loaded from either (spec §3.4: `norm3` = `downsample.1`). All problems are reported at once, naming each tensor and both shapes, and nothing is
 //! assigned unless all checks pass. Writes are atomic ([`write_safetensors`]).
 
-use super::module::{Entry, Module};
+use super::module::{Entry, Module, StateDict};
 use crate::tensor::io::{write_safetensors, SafetensorsFile};
 use crate::tensor::{Float, Tensor, TensorError};
 use std::collections::{BTreeMap, BTreeSet};
@@ -135,4 +135,47 @@ fn load_from<T: Float>(
         Entry::Mode(_) | Entry::Alias(..) => {}
     });
     Ok(())
+}
+
+/// The element-wise mean of state_dicts that hold the same names with the same shapes (weight
+/// averaging of checkpoints along one run). Each element is summed in `f64` over the states in
+/// the order given and divided by their number, so the result depends only on that order.
+pub fn average_state_dicts<T: Float>(states: &[StateDict<T>]) -> Result<StateDict<T>, TensorError> {
+    let (first, rest) = states
+        .split_first()
+        .ok_or_else(|| TensorError("nothing to average".to_string()))?;
+    for (k, state) in rest.iter().enumerate() {
+        check_same_layout(first, state)
+            .map_err(|e| TensorError(format!("state {}: {e}", k + 1)))?;
+    }
+    let n = states.len() as f64;
+    let mean = first.iter().map(|(name, tensor)| {
+        let values = Tensor::from_fn(tensor.shape(), |i| {
+            let sum: f64 = states
+                .iter()
+                .map(|s| s[name].data()[i].to_f64_exact())
+                .sum();
+            T::from_f64_lossy(sum / n)
+        });
+        (name.clone(), values)
+    });
+    Ok(mean.collect())
+}
+
+/// An error naming the first tensor of `state` missing from, added to or shaped unlike `first`.
+fn check_same_layout<T: Float>(first: &StateDict<T>, state: &StateDict<T>) -> Result<(), String> {
+    if let Some(name) = first.keys().find(|k| !state.contains_key(*k)) {
+        return Err(format!("{name} is missing"));
+    }
+    if let Some(name) = state.keys().find(|k| !first.contains_key(*k)) {
+        return Err(format!("{name} is not in the first state"));
+    }
+    match first.iter().find(|(k, t)| state[*k].shape() != t.shape()) {
+        Some((name, t)) => Err(format!(
+            "{name} has shape {:?}, the first state {:?}",
+            state[name].shape(),
+            t.shape()
+        )),
+        None => Ok(()),
+    }
 }

@@ -266,3 +266,45 @@ fn default_initialisation_uses_torch_bounds() {
     assert_eq!(conv.weight.name(), "conv.weight");
     assert_eq!(linear.bias.as_ref().unwrap().name(), "fc.bias");
 }
+
+fn state(entries: &[(&str, &[usize], &[f32])]) -> dmio::layers::StateDict<f32> {
+    entries
+        .iter()
+        .map(|(name, shape, values)| (name.to_string(), Tensor::new(shape, values.to_vec())))
+        .collect()
+}
+
+#[test]
+fn the_average_of_state_dicts_is_their_element_wise_mean() {
+    use dmio::layers::checkpoint::average_state_dicts;
+    let a = state(&[("w", &[2], &[1.0, -2.0]), ("b", &[1], &[0.5])]);
+    let b = state(&[("w", &[2], &[3.0, 5.0]), ("b", &[1], &[0.25])]);
+    let c = state(&[("w", &[2], &[2.0, 0.5]), ("b", &[1], &[-0.75])]);
+    let mean = average_state_dicts(&[a.clone(), b, c]).unwrap();
+    // By hand: w = ((1 + 3 + 2)/3, (−2 + 5 + 0.5)/3), b = (0.5 + 0.25 − 0.75)/3.
+    assert_eq!(mean["w"].data(), &[2.0, (3.5f64 / 3.0) as f32]);
+    assert_eq!(mean["b"].data(), &[0.0]);
+    assert_eq!(average_state_dicts(std::slice::from_ref(&a)).unwrap(), a);
+}
+
+#[test]
+fn averaging_state_dicts_of_another_layout_is_refused() {
+    use dmio::layers::checkpoint::average_state_dicts;
+    let a = state(&[("w", &[2], &[1.0, 2.0])]);
+    let reshaped = state(&[("w", &[1, 2], &[1.0, 2.0])]);
+    let renamed = state(&[("v", &[2], &[1.0, 2.0])]);
+    let extra = state(&[("w", &[2], &[1.0, 2.0]), ("v", &[1], &[0.0])]);
+    let message = |s: &dmio::layers::StateDict<f32>| {
+        average_state_dicts(&[a.clone(), s.clone()]).unwrap_err().0
+    };
+    assert_eq!(
+        message(&reshaped),
+        "state 1: w has shape [1, 2], the first state [2]"
+    );
+    assert_eq!(message(&renamed), "state 1: w is missing");
+    assert_eq!(message(&extra), "state 1: v is not in the first state");
+    assert_eq!(
+        average_state_dicts::<f32>(&[]).unwrap_err().0,
+        "nothing to average"
+    );
+}

@@ -8,6 +8,7 @@ mod common;
 
 mod bridge;
 mod checkpoint;
+mod cli_average;
 mod cli_bad_input;
 mod cli_bundled;
 mod cli_eval;
