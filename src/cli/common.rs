@@ -93,16 +93,25 @@ pub struct ModelArgs {
     /// config's).
     #[arg(long, value_name = "M")]
     pub max_disp: Option<usize>,
+    /// Run the network on the pair enlarged U times (bilinear), with a cost volume U times as
+    /// deep, and bring its disparity back to the pair's size (bilinear, divided by U): finer
+    /// 1/4-resolution features for small structures. 1 to 4.
+    #[arg(long, value_name = "U", default_value_t = 1)]
+    pub upscale: usize,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
 }
 
-/// A loaded network and the iteration count to run it with.
+/// A loaded network, the iteration count and the enlargement (`--upscale`) to run it with.
 pub struct Model {
     pub net: Dmio<f32>,
     pub iters: usize,
+    pub upscale: usize,
 }
+
+/// The largest `--upscale` factor.
+pub const MAX_UPSCALE: usize = 4;
 
 /// Fields of a config that do not change the network a checkpoint holds: the preset's name, the
 /// training-only settings and the run-time defaults (`--iters`, `--max-disp` override those).
@@ -165,6 +174,12 @@ impl ModelArgs {
                 )));
             }
         }
+        if !(1..=MAX_UPSCALE).contains(&self.upscale) {
+            return Err(CliError::input(format!(
+                "--upscale {}: the factor must be between 1 and {MAX_UPSCALE}",
+                self.upscale
+            )));
+        }
         if let Some(p) = &self.preset {
             Config::preset(p)
                 .map_err(|e| CliError::input(format!("--preset {p}: {}", e.problem)))?;
@@ -173,7 +188,8 @@ impl ModelArgs {
     }
 
     /// The config the checkpoint is run with: the file's own (checked against `--preset` if
-    /// given), or the preset's for a bare state_dict; `--max-disp` applied; validated.
+    /// given), or the preset's for a bare state_dict; `--max-disp` applied (times `--upscale`:
+    /// the network sees disparities enlarged with the pair); validated.
     pub fn config(&self) -> Result<Config, CliError> {
         self.config_of(&self.open()?)
     }
@@ -223,6 +239,7 @@ impl ModelArgs {
         if let Some(m) = self.max_disp {
             config.max_disp = m;
         }
+        config.max_disp *= self.upscale;
         config
             .validate()
             .map_err(|e| CliError::input(format!("{shown}: {e}")))?;
@@ -239,7 +256,11 @@ impl ModelArgs {
         let net = Dmio::<f32>::new(config, 0);
         load_checkpoint_file(&file, &net).map_err(|e| CliError::input(shorten(&e.0, 6)))?;
         net.set_training(false);
-        Ok(Model { net, iters })
+        Ok(Model {
+            net,
+            iters,
+            upscale: self.upscale,
+        })
     }
 }
 

@@ -242,6 +242,7 @@ pub fn run(args: &EvalArgs) -> Result<(), CliError> {
                 "mask": args.mask.as_ref().map(|m| m.display().to_string()),
                 "iters": model.iters,
                 "downscale": args.downscale,
+                "upscale": model.upscale,
                 "seconds": clock.total(),
             });
             report(

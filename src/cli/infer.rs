@@ -7,6 +7,7 @@ use super::common::{
 };
 use super::pipeline::{infer_staged, Stage};
 use super::progress::Progress;
+use crate::data::resize::resize_bilinear;
 use crate::io::colormap::write_color_png;
 use crate::io::{write_kitti_png, write_pfm, IoError};
 use crate::tensor::Tensor;
@@ -119,7 +120,30 @@ pub fn run_network(
         true => progress.step(),
         false => progress.stage(format!("{prefix}{}", stage.label())),
     };
-    clock.network(|| infer_staged(&model.net, left, right, model.iters, &mut on_stage))
+    let u = model.upscale;
+    if u == 1 {
+        return clock.network(|| infer_staged(&model.net, left, right, model.iters, &mut on_stage));
+    }
+    let (big_left, big_right) = (enlarge(left, u as f64), enlarge(right, u as f64));
+    let big = clock.network(|| {
+        infer_staged(
+            &model.net,
+            &big_left,
+            &big_right,
+            model.iters,
+            &mut on_stage,
+        )
+    });
+    // [1, 1, U·H, U·W] → [1, 1, H, W]: sampled back and in the pair's pixels.
+    enlarge(&big, 1.0 / u as f64).map(|d| d / u as f32)
+}
+
+/// A `[1, C, H, W]` map resized by `factor` in both directions (bilinear, [`resize_bilinear`]).
+fn enlarge(map: &Tensor<f32>, factor: f64) -> Tensor<f32> {
+    let [_, c, h, w] = map.shape().try_into().expect("[1, C, H, W]");
+    let resized = resize_bilinear(&map.clone().reshaped(&[c, h, w]), factor, factor);
+    let (h2, w2) = (resized.shape()[1], resized.shape()[2]);
+    resized.reshaped(&[1, c, h2, w2])
 }
 
 /// The range line of a disparity map.

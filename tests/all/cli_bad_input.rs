@@ -435,3 +435,22 @@ fn bad_downscale_factors() {
         &["l.png: the image is 64x64, 16x16 at --downscale 4"],
     );
 }
+
+#[test]
+fn bad_upscale_factors() {
+    let c = Case::new();
+    for u in ["0", "5"] {
+        c.fails(
+            &infer("@l.png", "@r.png", &["--upscale", u]),
+            &[&format!(
+                "--upscale {u}: the factor must be between 1 and 4"
+            )],
+        );
+        c.fails(
+            &eval("@gt.pfm", &["--upscale", u]),
+            &[&format!(
+                "--upscale {u}: the factor must be between 1 and 4"
+            )],
+        );
+    }
+}

@@ -125,6 +125,110 @@ fn read_pfm(path: &Path) -> Tensor<f32> {
     dmio::io::read_pfm(path).unwrap()
 }
 
+/// `[1, C, H, W]` enlarged twice by OpenCV's `INTER_LINEAR` rule: output pixel `o` samples the
+/// input at `(o + 0.5)/2 − 0.5`, i.e. `0.75·x[o/2] + 0.25·x[o/2 ∓ 1]` with edges replicated.
+fn doubled(t: &Tensor<f32>) -> Tensor<f32> {
+    let [_, c, h, w] = t.shape().try_into().unwrap();
+    let taps = |o: usize, n: usize| {
+        let near = o / 2;
+        let far = match o % 2 {
+            0 => near.saturating_sub(1),
+            _ => (near + 1).min(n - 1),
+        };
+        (near, far)
+    };
+    Tensor::from_fn(&[1, c, 2 * h, 2 * w], |i| {
+        let (ch, y, x) = (i / (4 * h * w), (i / (2 * w)) % (2 * h), i % (2 * w));
+        let ((y0, y1), (x0, x1)) = (taps(y, h), taps(x, w));
+        let at = |y: usize, x: usize| t.data()[(ch * h + y) * w + x];
+        let row = |y: usize| 0.75 * at(y, x0) + 0.25 * at(y, x1);
+        0.75 * row(y0) + 0.25 * row(y1)
+    })
+}
+
+#[test]
+fn upscale_runs_the_network_on_the_doubled_pair_and_halves_its_answer() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n);
+    let (l, r) = integer_pair(32, 64, 22);
+    save_rgb(&l, &p("l.png"));
+    save_rgb(&r, &p("r.png"));
+    Dmio::<f32>::new(Config::tiny(), 4)
+        .save(p("w.safetensors"))
+        .unwrap();
+    // The network of `--upscale 2`: the cost volume twice as deep (2 · 64).
+    let config = Config {
+        max_disp: 128,
+        ..Config::tiny()
+    };
+    let net = Dmio::<f32>::new(config, 4);
+    net.set_training(false);
+    let big = net.infer(&doubled(&l), &doubled(&r), 2);
+    // Back to 32×64: each output pixel samples the doubled map at 2o + 0.5, the mean of a 2×2
+    // block; disparities in the pair's pixels.
+    let want = Tensor::from_fn(&[1, 1, 32, 64], |i| {
+        let (y, x) = (2 * (i / 64), 2 * (i % 64));
+        let at = |y: usize, x: usize| big.data()[y * 128 + x];
+        (at(y, x) + at(y, x + 1) + at(y + 1, x) + at(y + 1, x + 1)) / 8.0
+    });
+    let file = |n: &str| p(n).to_string_lossy().into_owned();
+    let (l_png, r_png, w, d) = (
+        file("l.png"),
+        file("r.png"),
+        file("w.safetensors"),
+        file("d.pfm"),
+    );
+    ok(&dmio(&[
+        "infer",
+        "--left",
+        &l_png,
+        "--right",
+        &r_png,
+        "--weights",
+        &w,
+        "--iters",
+        "2",
+        "--max-disp",
+        "64",
+        "--upscale",
+        "2",
+        "--out",
+        &d,
+        "--quiet",
+    ]));
+    let got = read_pfm(&p("d.pfm"));
+    assert_eq!(got.shape(), &[1, 1, 32, 64]);
+    // Tolerance: the doubled pair here and in the binary may round differently in the last bit
+    // (another order of the same bilinear products), which the network carries to ~1e-5 px.
+    let worst = got
+        .data()
+        .iter()
+        .zip(want.data())
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0f32, f32::max);
+    assert!(worst < 1e-3, "largest difference {worst} px");
+    // And it is not the answer without `--upscale` (whose maps differ by far more).
+    let plain = Dmio::<f32>::new(
+        Config {
+            max_disp: 64,
+            ..Config::tiny()
+        },
+        4,
+    );
+    plain.set_training(false);
+    let direct = plain.infer(&l, &r, 2);
+    let apart = direct
+        .data()
+        .iter()
+        .zip(want.data())
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0f32, f32::max);
+    assert!(
+        apart > 1e-2,
+        "--upscale 2 changed the answer by only {apart} px"
+    );
+}
+
 #[test]
 fn binary_writes_the_prediction_in_every_format() {
     let dir = tempfile::tempdir().unwrap();
