@@ -146,6 +146,11 @@ fn doubled(t: &Tensor<f32>) -> Tensor<f32> {
     })
 }
 
+fn largest_difference(a: &Tensor<f32>, b: &Tensor<f32>) -> f32 {
+    let pairs = a.data().iter().zip(b.data());
+    pairs.map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
+}
+
 #[test]
 fn upscale_runs_the_network_on_the_doubled_pair_and_halves_its_answer() {
     let dir = tempfile::tempdir().unwrap();
@@ -200,12 +205,7 @@ fn upscale_runs_the_network_on_the_doubled_pair_and_halves_its_answer() {
     assert_eq!(got.shape(), &[1, 1, 32, 64]);
     // Tolerance: the doubled pair here and in the binary may round differently in the last bit
     // (another order of the same bilinear products), which the network carries to ~1e-5 px.
-    let worst = got
-        .data()
-        .iter()
-        .zip(want.data())
-        .map(|(a, b)| (a - b).abs())
-        .fold(0.0f32, f32::max);
+    let worst = largest_difference(&got, &want);
     assert!(worst < 1e-3, "largest difference {worst} px");
     // And it is not the answer without `--upscale` (whose maps differ by far more).
     let plain = Dmio::<f32>::new(
@@ -217,12 +217,7 @@ fn upscale_runs_the_network_on_the_doubled_pair_and_halves_its_answer() {
     );
     plain.set_training(false);
     let direct = plain.infer(&l, &r, 2);
-    let apart = direct
-        .data()
-        .iter()
-        .zip(want.data())
-        .map(|(a, b)| (a - b).abs())
-        .fold(0.0f32, f32::max);
+    let apart = largest_difference(&direct, &want);
     assert!(
         apart > 1e-2,
         "--upscale 2 changed the answer by only {apart} px"
