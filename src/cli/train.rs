@@ -59,6 +59,11 @@ pub struct TrainCliArgs {
     /// Procedural scenes: shape radii as fractions of the crop height (default 0.06 0.4).
     #[arg(long, num_args = 2, value_names = ["LO", "HI"])]
     pub shape_radius: Option<Vec<f64>>,
+    /// Procedural scenes: render each pixel's colour as the mean of S × S sub-pixel samples
+    /// (1 to 4; default 1, the pixel centre alone), so that edges and fine texture look as in a
+    /// photograph.
+    #[arg(long, value_name = "S")]
+    pub supersample: Option<usize>,
     /// Start from these weights (a dmio model file of the same config) instead of a seeded
     /// initialisation: a fine-tuning stage after another run, with its own schedule and optimiser.
     #[arg(long, value_name = "WEIGHTS")]
@@ -139,6 +144,7 @@ impl TrainCliArgs {
         if let Some(r) = &self.shape_radius {
             a.scenes.shape_radius = (r[0], r[1]);
         }
+        a.scenes.supersample = self.supersample.unwrap_or(a.scenes.supersample);
         a.init = self.init.clone();
         a.reinit = self.reinit.clone();
         a.freeze = self.freeze.clone();
@@ -169,6 +175,7 @@ impl TrainCliArgs {
             ("--reproject", self.reproject),
             ("--background-depth", self.background_depth.is_some()),
             ("--shape-radius", self.shape_radius.is_some()),
+            ("--supersample", self.supersample.is_some()),
             ("--init", self.init.is_some()),
             ("--reinit", !self.reinit.is_empty()),
             ("--freeze", !self.freeze.is_empty()),

@@ -17,8 +17,16 @@
 //!   contains `(x_l^k, y)`, the one with the largest `d_k(x_l^k, y) = x_l^k − x_r` is seen, and
 //!   the colour is `T_k(x_l^k, y)`.
 //!
-//! Ties (equal disparities, a set of measure zero) go to the earlier layer. Shape membership is
-//! tested at pixel centres (no anti-aliasing), so the ground truth is exact on every pixel.
+//! Ties (equal disparities, a set of measure zero) go to the earlier layer. The ground truth, the
+//! layer ids and the occlusion mask are those of the pixel centres, so the ground truth is exact
+//! on every pixel.
+//!
+//! **Supersampling.** With [`SceneParams::supersample`] `S > 1` a pixel's colour is the mean of
+//! the colours seen at its `S × S` sub-pixel centres `(x + (i + ½)/S − ½, y + (j + ½)/S − ½)`,
+//! each found by the rules above: the scene rendered `S` times larger and box-downscaled, as a
+//! camera's pixel integrates light. Edges then carry mixed pixels and fine texture is averaged
+//! instead of aliased, as in real photographs (and in Middlebury images downscaled by a box
+//! filter). `S = 1` samples the centre alone (no anti-aliasing).
 //!
 //! **Randomness.** Scene `i` of seed `s` draws its geometry and textures from a ChaCha8 stream
 //! keyed by `(s, i, 0)` and its photometric effects from one keyed by `(s, i, 1)`
@@ -59,6 +67,9 @@ pub struct SceneParams {
     /// disparity range). Default `(0.2, 0.2)`. Must stay below 1 (`|b| < 1`: a plane cannot
     /// occlude itself).
     pub shape_slant: (f64, f64),
+    /// Colour sub-samples per pixel along each axis (1 to 4; see the module documentation).
+    /// Default 1.
+    pub supersample: usize,
     /// Noise and photograph textures.
     pub texture: TextureParams,
     /// Gain, asymmetric colour jitter and sensor noise.
@@ -76,6 +87,7 @@ impl Default for SceneParams {
             shapes: (4, 14),
             shape_radius: (0.06, 0.4),
             shape_slant: (0.2, 0.2),
+            supersample: 1,
             texture: TextureParams::default(),
             photometric: Photometric::default(),
         }
@@ -293,20 +305,15 @@ impl SceneGenerator {
         for y in 0..h {
             for x in 0..w {
                 let (xf, yf) = (x as f64, y as f64);
-                let mut best = (0, f64::NEG_INFINITY);
-                for (k, layer) in layers.iter().enumerate() {
-                    if layer.shape.contains(xf, yf) {
-                        let d = layer.plane.at(xf, yf);
-                        if d > best.1 {
-                            best = (k, d);
-                        }
-                    }
-                }
+                let (k, d) = nearest_at(layers, xf, yf);
                 let i = y * w + x;
-                let colour = layers[best.0].texture.at(xf, yf, &self.photos);
+                let colour = self.pixel_colour(xf, yf, |xs, ys| {
+                    let (k, _) = nearest_at(layers, xs, ys);
+                    layers[k].texture.at(xs, ys, &self.photos)
+                });
                 (0..3).for_each(|c| rgb[c * h * w + i] = colour[c] as f32);
-                disparity[i] = best.1 as f32;
-                ids[i] = best.0 as u8;
+                disparity[i] = d as f32;
+                ids[i] = k as u8;
             }
         }
         (rgb, disparity, ids)
@@ -319,15 +326,33 @@ impl SceneGenerator {
         let mut ids = vec![0u8; h * w];
         for y in 0..h {
             for x in 0..w {
-                let yf = y as f64;
-                let (k, x_l) = nearest_along_ray(layers, x as f64, yf);
+                let (xf, yf) = (x as f64, y as f64);
+                let (k, _) = nearest_along_ray(layers, xf, yf);
                 let i = y * w + x;
-                let colour = layers[k].texture.at(x_l, yf, &self.photos);
+                let colour = self.pixel_colour(xf, yf, |xs, ys| {
+                    let (k, x_l) = nearest_along_ray(layers, xs, ys);
+                    layers[k].texture.at(x_l, ys, &self.photos)
+                });
                 (0..3).for_each(|c| rgb[c * h * w + i] = colour[c] as f32);
                 ids[i] = k as u8;
             }
         }
         (rgb, ids)
+    }
+
+    /// The colour of pixel `(x, y)`: the mean of `seen` at its `S × S` sub-pixel centres
+    /// ([`SceneParams::supersample`]; for `S = 1` the centre itself).
+    fn pixel_colour(&self, x: f64, y: f64, seen: impl Fn(f64, f64) -> [f64; 3]) -> [f64; 3] {
+        let s = self.params.supersample;
+        let offset = |i: usize| (i as f64 + 0.5) / s as f64 - 0.5;
+        let mut sum = [0.0; 3];
+        for j in 0..s {
+            for i in 0..s {
+                let colour = seen(x + offset(i), y + offset(j));
+                (0..3).for_each(|c| sum[c] += colour[c]);
+            }
+        }
+        sum.map(|v| v / (s * s) as f64)
     }
 
     /// Applies [`Photometric`] to both views in place.
@@ -359,6 +384,21 @@ impl SceneGenerator {
             }
         }
     }
+}
+
+/// The layer the left camera sees at `(x, y)` and its disparity there: the largest `d_k(x, y)`
+/// among layers containing `(x, y)`.
+fn nearest_at(layers: &[Layer], x: f64, y: f64) -> (usize, f64) {
+    let mut best = (0, f64::NEG_INFINITY);
+    for (k, layer) in layers.iter().enumerate() {
+        if layer.shape.contains(x, y) {
+            let d = layer.plane.at(x, y);
+            if d > best.1 {
+                best = (k, d);
+            }
+        }
+    }
+    best
 }
 
 /// The layer the right camera sees at `(x_r, y)` and the left column where its ray meets that
@@ -453,6 +493,9 @@ fn validate(p: &SceneParams) -> Result<(), DataError> {
     }
     if p.shapes.0 > p.shapes.1 || p.shapes.1 > 254 {
         return fail("shapes must be a range lo <= hi <= 254");
+    }
+    if !(1..=4).contains(&p.supersample) {
+        return fail("supersample must be 1 to 4");
     }
     if !range(p.shape_radius) || p.shape_radius.0 <= 0.0 {
         return fail("shape_radius must be a range 0 < lo <= hi");

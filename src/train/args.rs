@@ -65,7 +65,7 @@ pub struct TrainArgs {
     pub matching_loss: f64,
 }
 
-/// The two settings of the procedural scenes that a run may change (the rest are the defaults of
+/// The settings of the procedural scenes that a run may change (the rest are the defaults of
 /// [`SceneParams`]).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SceneLayout {
@@ -74,6 +74,8 @@ pub struct SceneLayout {
     pub background_depth: f64,
     /// [`SceneParams::shape_radius`]: shape radii as fractions of the crop height.
     pub shape_radius: (f64, f64),
+    /// [`SceneParams::supersample`]: colour sub-samples per pixel along each axis.
+    pub supersample: usize,
 }
 
 impl Default for SceneLayout {
@@ -82,6 +84,7 @@ impl Default for SceneLayout {
         Self {
             background_depth: p.background_depth,
             shape_radius: p.shape_radius,
+            supersample: p.supersample,
         }
     }
 }
@@ -94,6 +97,7 @@ impl SceneLayout {
             width,
             background_depth: self.background_depth,
             shape_radius: self.shape_radius,
+            supersample: self.supersample,
             ..SceneParams::default()
         }
     }
@@ -154,6 +158,10 @@ impl TrainArgs {
                 "--shape-radius {lo} {hi}: must be a range 0 < LO <= HI"
             ));
         }
+        let supersample = self.scenes.supersample;
+        if !(1..=4).contains(&supersample) {
+            return Err(format!("--supersample {supersample}: must be 1 to 4"));
+        }
         let weight = self.matching_loss;
         if !(weight.is_finite() && weight >= 0.0) {
             return Err(format!(
@@ -187,6 +195,7 @@ impl TrainArgs {
             "scenes": {
                 "background_depth": self.scenes.background_depth,
                 "shape_radius": [self.scenes.shape_radius.0, self.scenes.shape_radius.1],
+                "supersample": self.scenes.supersample,
             },
             "init": self.init.as_ref().map(|p| p.display().to_string()),
             "reinit": self.reinit,
@@ -289,7 +298,8 @@ fn string_list(value: &Value, name: &str) -> Result<Vec<String>, String> {
         .collect()
 }
 
-/// Reads the `scenes` object of [`TrainArgs::to_json`].
+/// Reads the `scenes` object of [`TrainArgs::to_json`] (a run written before `supersample`
+/// existed rendered with 1).
 fn scene_layout(value: &Value) -> Result<SceneLayout, String> {
     let bad = || "training settings: bad `scenes`".to_string();
     let radius = value["shape_radius"].as_array().filter(|r| r.len() == 2);
@@ -297,6 +307,10 @@ fn scene_layout(value: &Value) -> Result<SceneLayout, String> {
     Ok(SceneLayout {
         background_depth: value["background_depth"].as_f64().ok_or_else(bad)?,
         shape_radius: radius.ok_or_else(bad)?,
+        supersample: match &value["supersample"] {
+            Value::Null => 1,
+            v => v.as_u64().ok_or_else(bad)? as usize,
+        },
     })
 }
 

@@ -142,6 +142,8 @@ fn misuse_of_resume_and_out_is_refused() {
     };
     refused(&["--background-depth", "1.5"], "--background-depth 1.5");
     refused(&["--shape-radius", "0.5", "0.2"], "--shape-radius 0.5 0.2");
+    refused(&["--supersample", "0"], "--supersample 0");
+    refused(&["--supersample", "5"], "--supersample 5");
     let absent = root.path().join("absent.safetensors");
     refused(&["--init", absent.to_str().unwrap()], "--init");
     refused(&["--reinit", "update_block"], "--reinit: needs --init");
@@ -166,6 +168,10 @@ fn misuse_of_resume_and_out_is_refused() {
         assert!(msg.contains(needle), "{msg}");
     };
     refused_on_resume(&["--init", model], "--init");
+    refused_on_resume(
+        &["--supersample", "2"],
+        "--supersample: a resumed run keeps",
+    );
     refused_on_resume(
         &["--context-batch-stats"],
         "--context-batch-stats: a resumed run keeps",

@@ -471,6 +471,96 @@ fn photometric_effects_leave_geometry_alone() {
     assert_ne!(noisy.left, gains.left);
 }
 
+/// The colour the left camera sees at `(x, y)` of `scene`: the texture of the covering layer
+/// with the largest disparity there (the z-buffer of the module documentation, written again).
+fn seen_left(scene: &Scene, photos: &Photos, x: f64, y: f64) -> [f64; 3] {
+    let nearest = scene
+        .layers
+        .iter()
+        .filter(|l| l.shape.contains(x, y))
+        .max_by(|a, b| a.plane.at(x, y).total_cmp(&b.plane.at(x, y)))
+        .unwrap();
+    nearest.texture.at(x, y, photos)
+}
+
+/// The colour the right camera sees at `(x_r, y)`: among the layers containing the point where
+/// the ray meets their plane, the nearest one's texture at that point.
+fn seen_right(scene: &Scene, photos: &Photos, x_r: f64, y: f64) -> [f64; 3] {
+    let (layer, x_l) = scene
+        .layers
+        .iter()
+        .map(|l| (l, l.plane.left_x(x_r, y)))
+        .filter(|(l, x_l)| l.shape.contains(*x_l, y))
+        .max_by(|a, b| a.0.plane.at(a.1, y).total_cmp(&b.0.plane.at(b.1, y)))
+        .unwrap();
+    layer.texture.at(x_l, y, photos)
+}
+
+/// `supersample = 2`: every pixel of both views is the mean of what the cameras see at its four
+/// sub-pixel centres `(x ± ¼, y ± ¼)`, while the ground truth, the masks, the layer ids and the
+/// layers are those of the same scene rendered at the pixel centres (`supersample = 1`). The
+/// tolerance 1e-3 grey levels covers the f32 rounding of the stored colours (values up to 255,
+/// f32 step 1.5e-5) and a different order of the four-term sum.
+#[test]
+fn supersampling_averages_the_sub_pixel_centres_and_keeps_the_geometry() {
+    let centre_params = SceneParams {
+        height: 48,
+        width: 96,
+        ..smooth_params(1.5)
+    };
+    let params = SceneParams {
+        supersample: 2,
+        ..centre_params.clone()
+    };
+    let photos = Photos::none();
+    let scene = generator(params, photos.clone()).scene(5, 2);
+    let centres = generator(centre_params, photos.clone()).scene(5, 2);
+    assert_eq!(scene.layers, centres.layers);
+    assert_eq!(scene.disparity, centres.disparity);
+    assert_eq!(scene.nonoccluded, centres.nonoccluded);
+    assert_eq!(scene.left_layer, centres.left_layer);
+    assert_eq!(scene.right_layer, centres.right_layer);
+
+    let (h, w) = (48, 96);
+    let mean = |seen: &dyn Fn(f64, f64) -> [f64; 3], x: f64, y: f64| -> [f64; 3] {
+        let quarter = [-0.25, 0.25];
+        let mut sum = [0.0; 3];
+        for dy in quarter {
+            for dx in quarter {
+                let c = seen(x + dx, y + dy);
+                (0..3).for_each(|k| sum[k] += c[k]);
+            }
+        }
+        sum.map(|v| v / 4.0)
+    };
+    let mut largest_change = 0f64;
+    for (view, seen) in [
+        (
+            &scene.left,
+            &(|x, y| seen_left(&scene, &photos, x, y)) as &dyn Fn(f64, f64) -> [f64; 3],
+        ),
+        (&scene.right, &|x, y| seen_right(&scene, &photos, x, y)),
+    ] {
+        let data = view.data();
+        for i in 0..h * w {
+            let (x, y) = ((i % w) as f64, (i / w) as f64);
+            let want = mean(seen, x, y);
+            let at_centre = seen(x, y);
+            for c in 0..3 {
+                let got = f64::from(data[c * h * w + i]);
+                assert!(
+                    (got - want[c]).abs() <= 1e-3,
+                    "pixel {i} channel {c}: {got} vs {}",
+                    want[c]
+                );
+                largest_change = largest_change.max((got - at_centre[c]).abs());
+            }
+        }
+    }
+    // Edges and the 1.5-pixel noise make the mean differ from the centre's colour.
+    assert!(largest_change > 10.0, "largest change {largest_change}");
+}
+
 /// Bad parameters are errors that name the field.
 #[test]
 fn invalid_parameters_are_reported() {
@@ -485,4 +575,12 @@ fn invalid_parameters_are_reported() {
         ..SceneParams::default()
     };
     assert!(SceneGenerator::new(bad, Photos::none()).is_err());
+    for supersample in [0, 5] {
+        let bad = SceneParams {
+            supersample,
+            ..SceneParams::default()
+        };
+        let err = SceneGenerator::new(bad, Photos::none()).unwrap_err();
+        assert!(err.0.contains("supersample"), "{err}");
+    }
 }
