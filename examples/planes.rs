@@ -76,7 +76,9 @@ fn plane_errors(net: &Dmio<f32>, d: f64) -> Result<Errors, Box<dyn Error>> {
         let answer = net.infer_aligned_observed(&pair.left, &pair.right, ITERS, &mut |stage| {
             if let Stage::Encoded(enc) = stage {
                 // D0 [1, 1, H/4, W/4] in 1/4 units; its pixel x sees the full-size columns 4x…4x+3.
-                errors.d0.extend(seen_errors(enc.volumes.d0.value(), 4.0, d));
+                errors
+                    .d0
+                    .extend(seen_errors(enc.volumes.d0.value(), 4.0, d));
             }
         });
         errors.answer.extend(seen_errors(&answer, 1.0, d));

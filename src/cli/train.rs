@@ -59,6 +59,10 @@ pub struct TrainCliArgs {
     /// Procedural scenes: shape radii as fractions of the crop height (default 0.06 0.4).
     #[arg(long, num_args = 2, value_names = ["LO", "HI"])]
     pub shape_radius: Option<Vec<f64>>,
+    /// Procedural scenes: short side over long side of the shapes (default 0.35 1; a low LO
+    /// makes thin strips, like leaves).
+    #[arg(long, num_args = 2, value_names = ["LO", "HI"])]
+    pub shape_aspect: Option<Vec<f64>>,
     /// Procedural scenes: render each pixel's colour as the mean of S × S sub-pixel samples
     /// (1 to 4; default 1, the pixel centre alone), so that edges and fine texture look as in a
     /// photograph.
@@ -144,6 +148,9 @@ impl TrainCliArgs {
         if let Some(r) = &self.shape_radius {
             a.scenes.shape_radius = (r[0], r[1]);
         }
+        if let Some(r) = &self.shape_aspect {
+            a.scenes.shape_aspect = (r[0], r[1]);
+        }
         a.scenes.supersample = self.supersample.unwrap_or(a.scenes.supersample);
         a.init = self.init.clone();
         a.reinit = self.reinit.clone();
@@ -175,6 +182,7 @@ impl TrainCliArgs {
             ("--reproject", self.reproject),
             ("--background-depth", self.background_depth.is_some()),
             ("--shape-radius", self.shape_radius.is_some()),
+            ("--shape-aspect", self.shape_aspect.is_some()),
             ("--supersample", self.supersample.is_some()),
             ("--init", self.init.is_some()),
             ("--reinit", !self.reinit.is_empty()),

@@ -63,6 +63,9 @@ pub struct SceneParams {
     pub shapes: (usize, usize),
     /// Bounding radius of a shape, as a fraction of the image height. Default `(0.06, 0.4)`.
     pub shape_radius: (f64, f64),
+    /// Short side over long side of the ellipses, rectangles and diamonds. Default `(0.35, 1.0)`;
+    /// a lower bound near 0 makes thin strips, like leaves and poles.
+    pub shape_aspect: (f64, f64),
     /// Maximum `|b|` and `|c|` of a shape's plane (reduced if needed to keep the shape inside the
     /// disparity range). Default `(0.2, 0.2)`. Must stay below 1 (`|b| < 1`: a plane cannot
     /// occlude itself).
@@ -86,6 +89,7 @@ impl Default for SceneParams {
             background_slant: (0.15, 0.3),
             shapes: (4, 14),
             shape_radius: (0.06, 0.4),
+            shape_aspect: (0.35, 1.0),
             shape_slant: (0.2, 0.2),
             supersample: 1,
             texture: TextureParams::default(),
@@ -282,7 +286,7 @@ impl SceneGenerator {
         for _ in 0..n {
             let centre = (rng.gen_range(0.0..w), rng.gen_range(0.0..h));
             let radius = uniform(rng, p.shape_radius) * h;
-            let shape = Shape::random(centre, radius, rng);
+            let shape = Shape::random(centre, radius, p.shape_aspect, rng);
             // In front of the background at its centre.
             let floor = layers[0].plane.at(centre.0, centre.1).clamp(lo, hi);
             let d0 = uniform(rng, (floor, hi));
@@ -493,6 +497,10 @@ fn validate(p: &SceneParams) -> Result<(), DataError> {
     }
     if p.shapes.0 > p.shapes.1 || p.shapes.1 > 254 {
         return fail("shapes must be a range lo <= hi <= 254");
+    }
+    let (lo, hi) = p.shape_aspect;
+    if !(lo > 0.0 && lo <= hi && hi <= 1.0) {
+        return fail("shape_aspect must be a range 0 < lo <= hi <= 1");
     }
     if !(1..=4).contains(&p.supersample) {
         return fail("supersample must be 1 to 4");

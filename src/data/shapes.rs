@@ -69,10 +69,16 @@ pub enum Shape {
 
 impl Shape {
     /// A random shape (ellipse, rectangle, diamond or polygon, equally likely) centred at
-    /// `centre` with bounding radius at most `radius`.
-    pub fn random(centre: (f64, f64), radius: f64, rng: &mut ChaCha8Rng) -> Self {
+    /// `centre` with bounding radius at most `radius`; the first three have their short side
+    /// `aspect` times the long one, `aspect` drawn uniformly from the range `(lo, hi)`.
+    pub fn random(
+        centre: (f64, f64),
+        radius: f64,
+        (lo, hi): (f64, f64),
+        rng: &mut ChaCha8Rng,
+    ) -> Self {
         let angle = rng.gen_range(0.0..PI);
-        let aspect = rng.gen_range(0.35..=1.0);
+        let aspect = rng.gen_range(lo..=hi);
         match rng.gen_range(0..4) {
             0 => Shape::Ellipse {
                 centre,

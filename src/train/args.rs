@@ -74,6 +74,8 @@ pub struct SceneLayout {
     pub background_depth: f64,
     /// [`SceneParams::shape_radius`]: shape radii as fractions of the crop height.
     pub shape_radius: (f64, f64),
+    /// [`SceneParams::shape_aspect`]: short side over long side of the shapes.
+    pub shape_aspect: (f64, f64),
     /// [`SceneParams::supersample`]: colour sub-samples per pixel along each axis.
     pub supersample: usize,
 }
@@ -84,6 +86,7 @@ impl Default for SceneLayout {
         Self {
             background_depth: p.background_depth,
             shape_radius: p.shape_radius,
+            shape_aspect: p.shape_aspect,
             supersample: p.supersample,
         }
     }
@@ -97,6 +100,7 @@ impl SceneLayout {
             width,
             background_depth: self.background_depth,
             shape_radius: self.shape_radius,
+            shape_aspect: self.shape_aspect,
             supersample: self.supersample,
             ..SceneParams::default()
         }
@@ -158,6 +162,12 @@ impl TrainArgs {
                 "--shape-radius {lo} {hi}: must be a range 0 < LO <= HI"
             ));
         }
+        let (lo, hi) = self.scenes.shape_aspect;
+        if !(lo > 0.0 && lo <= hi && hi <= 1.0) {
+            return Err(format!(
+                "--shape-aspect {lo} {hi}: must be a range 0 < LO <= HI <= 1"
+            ));
+        }
         let supersample = self.scenes.supersample;
         if !(1..=4).contains(&supersample) {
             return Err(format!("--supersample {supersample}: must be 1 to 4"));
@@ -195,6 +205,7 @@ impl TrainArgs {
             "scenes": {
                 "background_depth": self.scenes.background_depth,
                 "shape_radius": [self.scenes.shape_radius.0, self.scenes.shape_radius.1],
+                "shape_aspect": [self.scenes.shape_aspect.0, self.scenes.shape_aspect.1],
                 "supersample": self.scenes.supersample,
             },
             "init": self.init.as_ref().map(|p| p.display().to_string()),
@@ -298,15 +309,22 @@ fn string_list(value: &Value, name: &str) -> Result<Vec<String>, String> {
         .collect()
 }
 
-/// Reads the `scenes` object of [`TrainArgs::to_json`] (a run written before `supersample`
-/// existed rendered with 1).
+/// Reads the `scenes` object of [`TrainArgs::to_json`] (a run written before `shape_aspect`
+/// and `supersample` existed used their defaults).
 fn scene_layout(value: &Value) -> Result<SceneLayout, String> {
     let bad = || "training settings: bad `scenes`".to_string();
     let radius = value["shape_radius"].as_array().filter(|r| r.len() == 2);
     let radius = radius.and_then(|r| Some((r[0].as_f64()?, r[1].as_f64()?)));
+    let aspect = match value["shape_aspect"].as_array() {
+        None if value["shape_aspect"].is_null() => Some(SceneLayout::default().shape_aspect),
+        a => a
+            .filter(|a| a.len() == 2)
+            .and_then(|a| Some((a[0].as_f64()?, a[1].as_f64()?))),
+    };
     Ok(SceneLayout {
         background_depth: value["background_depth"].as_f64().ok_or_else(bad)?,
         shape_radius: radius.ok_or_else(bad)?,
+        shape_aspect: aspect.ok_or_else(bad)?,
         supersample: match &value["supersample"] {
             Value::Null => 1,
             v => v.as_u64().ok_or_else(bad)? as usize,

@@ -142,6 +142,7 @@ fn misuse_of_resume_and_out_is_refused() {
     };
     refused(&["--background-depth", "1.5"], "--background-depth 1.5");
     refused(&["--shape-radius", "0.5", "0.2"], "--shape-radius 0.5 0.2");
+    refused(&["--shape-aspect", "0", "1"], "--shape-aspect 0 1");
     refused(&["--supersample", "0"], "--supersample 0");
     refused(&["--supersample", "5"], "--supersample 5");
     let absent = root.path().join("absent.safetensors");
@@ -171,6 +172,10 @@ fn misuse_of_resume_and_out_is_refused() {
     refused_on_resume(
         &["--supersample", "2"],
         "--supersample: a resumed run keeps",
+    );
+    refused_on_resume(
+        &["--shape-aspect", "0.1", "1"],
+        "--shape-aspect: a resumed run keeps",
     );
     refused_on_resume(
         &["--context-batch-stats"],

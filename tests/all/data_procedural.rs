@@ -5,6 +5,7 @@
 
 use dmio::data::noise::SECOND_DERIVATIVE_BOUND;
 use dmio::data::procedural::{Layer, Scene};
+use dmio::data::shapes::Shape;
 use dmio::data::texture::{Texture, TextureParams};
 use dmio::data::{Photometric, Photos, SceneGenerator, SceneParams};
 
@@ -559,6 +560,51 @@ fn supersampling_averages_the_sub_pixel_centres_and_keeps_the_geometry() {
     }
     // Edges and the 1.5-pixel noise make the mean differ from the centre's colour.
     assert!(largest_change > 10.0, "largest change {largest_change}");
+}
+
+/// The short-over-long ratio of a shape with one (ellipses, rectangles, diamonds), else `None`.
+fn aspect(shape: &Shape) -> Option<f64> {
+    match *shape {
+        Shape::Ellipse { rx, ry, .. } => Some(ry / rx),
+        Shape::Rectangle { hx, hy, .. } | Shape::Diamond { hx, hy, .. } => Some(hy / hx),
+        Shape::Everywhere | Shape::Polygon { .. } => None,
+    }
+}
+
+/// `shape_aspect` sets the short side over the long side of the ellipses, rectangles and
+/// diamonds: every one of them lies in the range given (a single value: exactly it), by default
+/// in 0.35–1; a range outside (0, 1] is refused.
+#[test]
+fn shape_aspect_sets_how_thin_the_shapes_are() {
+    let aspects = |range: (f64, f64)| -> Vec<f64> {
+        let params = SceneParams {
+            height: 32,
+            width: 64,
+            shape_aspect: range,
+            ..smooth_params(2.0)
+        };
+        let g = generator(params, Photos::none());
+        (0..12)
+            .flat_map(|i| g.scene(9, i).layers)
+            .filter_map(|layer| aspect(&layer.shape))
+            .collect()
+    };
+    let thin = aspects((0.1, 0.1));
+    assert!(thin.len() > 20, "{} shapes", thin.len());
+    assert!(thin.iter().all(|a| (a - 0.1).abs() < 1e-12), "{thin:?}");
+    let default = aspects(SceneParams::default().shape_aspect);
+    assert!(
+        default.iter().all(|a| (0.35..=1.0 + 1e-12).contains(a)),
+        "{default:?}"
+    );
+    for bad in [(0.0, 0.5), (0.5, 0.2), (0.5, 1.5)] {
+        let params = SceneParams {
+            shape_aspect: bad,
+            ..SceneParams::default()
+        };
+        let err = SceneGenerator::new(params, Photos::none()).unwrap_err();
+        assert!(err.0.contains("shape_aspect"), "{bad:?}: {err}");
+    }
 }
 
 /// Bad parameters are errors that name the field.

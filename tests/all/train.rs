@@ -270,6 +270,7 @@ fn a_fine_tuning_stage_starts_from_the_given_weights() {
         scenes: SceneLayout {
             background_depth: 1.0,
             shape_radius: (0.1, 0.7),
+            shape_aspect: (0.1, 0.9),
             supersample: 2,
         },
         ..args()
@@ -302,11 +303,16 @@ fn a_fine_tuning_stage_starts_from_the_given_weights() {
 
     let back = TrainArgs::from_json(&stage_args.to_json()).unwrap();
     assert_eq!(back, stage_args);
-    let mut before_supersampling = stage_args.to_json();
-    let scenes = before_supersampling["scenes"].as_object_mut().unwrap();
+    let mut older = stage_args.to_json();
+    let scenes = older["scenes"].as_object_mut().unwrap();
     assert!(scenes.remove("supersample").is_some());
-    let back = TrainArgs::from_json(&before_supersampling).unwrap();
+    assert!(scenes.remove("shape_aspect").is_some());
+    let back = TrainArgs::from_json(&older).unwrap();
     assert_eq!(back.scenes.supersample, 1);
+    assert_eq!(
+        back.scenes.shape_aspect,
+        SceneLayout::default().shape_aspect
+    );
     let mut old = args().to_json();
     let fields = old.as_object_mut().unwrap();
     fields.remove("scenes");
