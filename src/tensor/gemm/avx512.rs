@@ -11,74 +11,15 @@
 //! the windows of a `Rows` operand (`Windows`); lanes past the tile's width are masked off in the
 //! loads as well as the stores, so a window may end right after its last column.
 
-use super::driver::{Element, DOT_MI, DOT_NK};
+use super::driver::{DOT_MI, DOT_NK};
+use super::source::{dispatch, RowSource, Strided, Windows};
 use std::arch::x86_64::*;
 
-/// Where row `p` of the B operand of a tile starts.
-trait RowSource<T>: Copy {
-    /// # Safety
-    /// `p` must be a row the caller of the tile kernel vouched for.
-    unsafe fn row(self, p: usize) -> *const T;
-}
-
-/// Rows at a fixed stride: row `p` at `base + p·stride` (a packed panel, or a strided operand).
-struct Strided<T> {
-    base: *const T,
-    stride: usize,
-}
-
-impl<T> Clone for Strided<T> {
-    fn clone(&self) -> Self {
-        *self
-    }
-}
-
-impl<T> Copy for Strided<T> {}
-
-impl<T> RowSource<T> for Strided<T> {
-    #[inline(always)]
-    unsafe fn row(self, p: usize) -> *const T {
-        // SAFETY: forwarded from the caller.
-        unsafe { self.base.add(p * self.stride) }
-    }
-}
-
-/// Windows of one slice: row `p` at `src + offsets[p]`.
-struct Windows<T> {
-    src: *const T,
-    offsets: *const usize,
-}
-
-impl<T> Clone for Windows<T> {
-    fn clone(&self) -> Self {
-        *self
-    }
-}
-
-impl<T> Copy for Windows<T> {}
-
-impl<T> RowSource<T> for Windows<T> {
-    #[inline(always)]
-    unsafe fn row(self, p: usize) -> *const T {
-        // SAFETY: forwarded from the caller (`offsets` holds at least `p + 1` entries).
-        unsafe { self.src.add(*self.offsets.add(p)) }
-    }
-}
-
-/// `f::<h>(args)` for a runtime `h` among the listed constants.
-macro_rules! dispatch {
-    ($h:expr, $f:ident, $args:tt, $($n:literal)*) => {
-        match $h {
-            $($n => $f::<$n> $args,)*
-            h => unreachable!("gemm: panel height {h} outside the kernel's range"),
-        }
-    };
-}
-
-/// Generates a const-generic tile kernel for one element type, and the `Element` impl that
-/// dispatches a panel height `h` to it.
+/// Generates the kernels of one element type: the const-generic tile kernel, the dot-product
+/// kernel and the transposing copy, and the entry points `driver::Element` calls (which dispatch
+/// a panel height `h` to the tile kernel).
 macro_rules! kernel {
-    ($t:ty, $kc:expr, lanes = $l:expr, mask = $mask:ty, zero = $zero:ident,
+    ($t:ty, lanes = $l:expr, mask = $mask:ty, zero = $zero:ident,
      set1 = $set1:ident, fmadd = $fmadd:ident, add = $add:ident, maskz_load = $mload:ident,
      mask_store = $mstore:ident, vector = $v:ty, index = $idx:ty,
      permute2 = $perm:ident,
@@ -273,96 +214,119 @@ macro_rules! kernel {
             }
         }
 
-        impl Element for $t {
-            const MR: usize = 14;
-            const NR: usize = 2 * $l;
-            const KC: usize = $kc;
+        /// Columns of B per panel: two vectors.
+        const NR: usize = 2 * $l;
 
-            unsafe fn pack_columns(
-                src: *const Self,
-                ld: usize,
-                kc: usize,
-                w: usize,
-                width: usize,
-                dst: *mut Self,
-            ) {
-                let rows = Strided { base: src, stride: ld };
-                // SAFETY: forwarded from the caller.
-                unsafe { transpose_pack(rows, kc, w, width, dst) }
-            }
+        /// `driver::Element::pack_columns`.
+        ///
+        /// # Safety
+        /// AVX-512F must be available; otherwise as for `Element::pack_columns`.
+        #[target_feature(enable = "avx512f")]
+        pub(in super::super) unsafe fn pack_columns(
+            src: *const $t,
+            ld: usize,
+            kc: usize,
+            w: usize,
+            width: usize,
+            dst: *mut $t,
+        ) {
+            let rows = Strided { base: src, stride: ld };
+            // SAFETY: forwarded from the caller.
+            unsafe { transpose_pack(rows, kc, w, width, dst) }
+        }
 
-            unsafe fn pack_windows(
-                src: *const Self,
-                offsets: *const usize,
-                kc: usize,
-                w: usize,
-                width: usize,
-                dst: *mut Self,
-            ) {
-                // SAFETY: forwarded from the caller.
-                unsafe { transpose_pack(Windows { src, offsets }, kc, w, width, dst) }
-            }
+        /// `driver::Element::pack_windows`.
+        ///
+        /// # Safety
+        /// AVX-512F must be available; otherwise as for `Element::pack_windows`.
+        #[target_feature(enable = "avx512f")]
+        pub(in super::super) unsafe fn pack_windows(
+            src: *const $t,
+            offsets: *const usize,
+            kc: usize,
+            w: usize,
+            width: usize,
+            dst: *mut $t,
+        ) {
+            // SAFETY: forwarded from the caller.
+            unsafe { transpose_pack(Windows { src, offsets }, kc, w, width, dst) }
+        }
 
-            unsafe fn micro(
-                h: usize,
-                kc: usize,
-                a: *const Self,
-                b: *const Self,
-                c: *mut Self,
-                ldc: usize,
-                w: usize,
-                overwrite: bool,
-            ) {
-                let rows = Strided { base: b, stride: Self::NR };
-                // SAFETY: the caller upholds `tile`'s contract for height `h` (and has checked
-                // that the CPU has AVX-512F).
-                unsafe {
-                    dispatch!(h, tile, (kc, a, rows, c, ldc, w, overwrite), 1 2 3 4 5 6 7 8 9 10 11 12 13 14)
-                }
+        /// `driver::Element::micro`.
+        ///
+        /// # Safety
+        /// AVX-512F must be available; otherwise as for `Element::micro`.
+        #[allow(clippy::too_many_arguments)]
+        #[target_feature(enable = "avx512f")]
+        pub(in super::super) unsafe fn micro(
+            h: usize,
+            kc: usize,
+            a: *const $t,
+            b: *const $t,
+            c: *mut $t,
+            ldc: usize,
+            w: usize,
+            overwrite: bool,
+        ) {
+            let rows = Strided { base: b, stride: NR };
+            // SAFETY: the caller upholds `tile`'s contract for height `h`.
+            unsafe {
+                dispatch!(h, tile, (kc, a, rows, c, ldc, w, overwrite), 1 2 3 4 5 6 7 8 9 10 11 12 13 14)
             }
+        }
 
-            unsafe fn micro_rows(
-                h: usize,
-                kc: usize,
-                a: *const Self,
-                src: *const Self,
-                offsets: *const usize,
-                c: *mut Self,
-                ldc: usize,
-                w: usize,
-                overwrite: bool,
-            ) {
-                let rows = Windows { src, offsets };
-                // SAFETY: as for `micro`.
-                unsafe {
-                    dispatch!(h, tile, (kc, a, rows, c, ldc, w, overwrite), 1 2 3 4 5 6 7 8 9 10 11 12 13 14)
-                }
+        /// `driver::Element::micro_rows`.
+        ///
+        /// # Safety
+        /// AVX-512F must be available; otherwise as for `Element::micro_rows`.
+        #[allow(clippy::too_many_arguments)]
+        #[target_feature(enable = "avx512f")]
+        pub(in super::super) unsafe fn micro_rows(
+            h: usize,
+            kc: usize,
+            a: *const $t,
+            src: *const $t,
+            offsets: *const usize,
+            c: *mut $t,
+            ldc: usize,
+            w: usize,
+            overwrite: bool,
+        ) {
+            let rows = Windows { src, offsets };
+            // SAFETY: as for `micro`.
+            unsafe {
+                dispatch!(h, tile, (kc, a, rows, c, ldc, w, overwrite), 1 2 3 4 5 6 7 8 9 10 11 12 13 14)
             }
+        }
 
-            unsafe fn dot(
-                mi: usize,
-                n: usize,
-                a: *const Self,
-                lda: usize,
-                src: *const Self,
-                offsets: &[usize; DOT_NK],
-                c: *mut Self,
-                ldc: usize,
-                nk: usize,
-                accumulate: bool,
-            ) {
-                // SAFETY: the caller upholds `dot_tile`'s contract for `mi` rows.
-                unsafe { dispatch!(mi, dot_tile, (n, a, lda, src, offsets, c, ldc, nk, accumulate), 1 2 3 4) }
-            }
+        /// `driver::Element::dot`.
+        ///
+        /// # Safety
+        /// AVX-512F must be available; otherwise as for `Element::dot`.
+        #[allow(clippy::too_many_arguments)]
+        #[target_feature(enable = "avx512f")]
+        pub(in super::super) unsafe fn dot(
+            mi: usize,
+            n: usize,
+            a: *const $t,
+            lda: usize,
+            src: *const $t,
+            offsets: &[usize; DOT_NK],
+            c: *mut $t,
+            ldc: usize,
+            nk: usize,
+            accumulate: bool,
+        ) {
+            // SAFETY: the caller upholds `dot_tile`'s contract for `mi` rows.
+            unsafe { dispatch!(mi, dot_tile, (n, a, lda, src, offsets, c, ldc, nk, accumulate), 1 2 3 4) }
         }
     };
 }
 
-mod f32_kernel {
+pub(super) mod f32_kernel {
     use super::*;
     kernel!(
         f32,
-        256,
         lanes = 16,
         mask = __mmask16,
         zero = _mm512_setzero_ps,
@@ -379,11 +343,10 @@ mod f32_kernel {
     );
 }
 
-mod f64_kernel {
+pub(super) mod f64_kernel {
     use super::*;
     kernel!(
         f64,
-        128,
         lanes = 8,
         mask = __mmask8,
         zero = _mm512_setzero_pd,

@@ -1,7 +1,9 @@
-//! The blocked, parallel GEMM driver around the AVX-512 micro-kernels (see the module doc of
-//! `gemm` for the blocking scheme and the determinism argument).
+//! The blocked, parallel GEMM driver around the micro-kernels — AVX-512 ones, or on CPUs without
+//! AVX-512 the AVX2 + FMA ones that give the same bits (see the module doc of `gemm` for the
+//! blocking scheme and the determinism argument).
 
 use super::pack::{a_panel, pack_a, pack_b, Scratch, Slot};
+use super::{avx2, avx512};
 use super::{MatRef, Rows};
 use crate::tensor::parallel::SharedOut;
 use rayon::prelude::*;
@@ -31,8 +33,9 @@ const PACKED_MIN_ROWS: usize = 32;
 /// Bytes of A's rows `gemm_rows_t` keeps in L1 at a time (half of the 48 KiB L1 here).
 const DOT_L1_BYTES: usize = 24 << 10;
 
-/// An element type with an AVX-512 micro-kernel (`f32` and `f64`; the trait is private to
-/// `gemm`, which keeps `pack::AlignedBuf`'s reinterpretation of bytes as elements sound).
+/// An element type with micro-kernels (`f32` and `f64`; the trait is private to `gemm`, which
+/// keeps `pack::AlignedBuf`'s reinterpretation of bytes as elements sound). Each method runs the
+/// AVX-512 kernel if the CPU has AVX-512F, else the AVX2 one; both compute the same bits.
 pub(super) trait Element: Copy + Default + Send + Sync + 'static {
     /// Rows of A per panel (the tallest tile).
     const MR: usize;
@@ -45,7 +48,7 @@ pub(super) trait Element: Copy + Default + Send + Sync + 'static {
     /// `w <= x < width` (packing a panel whose source is contiguous along K).
     ///
     /// # Safety
-    /// AVX-512F must be available; `src` must address `kc` values at each of `x * ld`, `x < w`,
+    /// A kernel must be available ([`available`]); `src` must address `kc` values at each of `x * ld`, `x < w`,
     /// and `dst` `kc * width` writable values.
     unsafe fn pack_columns(
         src: *const Self,
@@ -60,7 +63,7 @@ pub(super) trait Element: Copy + Default + Send + Sync + 'static {
     /// `w <= x < width` (packing a panel of B from `w` windows, each contiguous along K).
     ///
     /// # Safety
-    /// AVX-512F must be available, `w >= 1`; `offsets` must hold `w` entries, each window
+    /// A kernel must be available ([`available`]), `w >= 1`; `offsets` must hold `w` entries, each window
     /// `src + offsets[x]` address `kc` values, and `dst` `kc * width` writable values.
     unsafe fn pack_windows(
         src: *const Self,
@@ -75,7 +78,7 @@ pub(super) trait Element: Copy + Default + Send + Sync + 'static {
     /// `i < h`, `j < w`, summing `p = 0..kc` in order in registers before touching `c`.
     ///
     /// # Safety
-    /// AVX-512F must be available, `1 <= h <= MR`, `w <= NR`; `a` must address `kc * h` values,
+    /// A kernel must be available ([`available`]), `1 <= h <= MR`, `w <= NR`; `a` must address `kc * h` values,
     /// `b` `kc * NR` values aligned to 64 bytes, and `c` rows `0..h` of `w` writable values at
     /// stride `ldc` that no other thread accesses during the call.
     #[allow(clippy::too_many_arguments)]
@@ -112,7 +115,7 @@ pub(super) trait Element: Copy + Default + Send + Sync + 'static {
     /// `k < nk` (`+=` if `accumulate`).
     ///
     /// # Safety
-    /// AVX-512F must be available, `1 <= mi <= DOT_MI`, `nk <= DOT_NK`; rows `0..mi` of `a`
+    /// A kernel must be available ([`available`]), `1 <= mi <= DOT_MI`, `nk <= DOT_NK`; rows `0..mi` of `a`
     /// and every window `src + offsets[k]` must address `n` readable values, and `c` rows
     /// `0..mi` of `nk` writable values at stride `ldc`.
     #[allow(clippy::too_many_arguments)]
@@ -130,29 +133,157 @@ pub(super) trait Element: Copy + Default + Send + Sync + 'static {
     );
 }
 
-/// `c = a·b` (or `c += a·b`) with the blocked AVX-512 kernel.
+/// Whether this CPU has one of the kernels: AVX-512F, or AVX2 with FMA.
+pub(super) fn available() -> bool {
+    is_x86_feature_detected!("avx512f")
+        || (is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma"))
+}
+
+/// Whether the AVX-512 kernels run (else the AVX2 ones): on CPUs with AVX-512F, unless a test
+/// asked this thread for the AVX2 ones (`tests::AVX2_ONLY`).
+fn use_avx512() -> bool {
+    #[cfg(test)]
+    if super::tests::AVX2_ONLY.with(std::cell::Cell::get) {
+        return false;
+    }
+    is_x86_feature_detected!("avx512f")
+}
+
+/// `Element` for one type: its blocking constants, and each kernel call sent to the AVX-512 or
+/// the AVX2 kernel module.
+macro_rules! element {
+    ($t:ty, kc = $kc:expr, zmm_lanes = $z:expr, $kernels:ident) => {
+        impl Element for $t {
+            const MR: usize = 14;
+            const NR: usize = 2 * $z;
+            const KC: usize = $kc;
+
+            unsafe fn pack_columns(
+                src: *const Self,
+                ld: usize,
+                kc: usize,
+                w: usize,
+                width: usize,
+                dst: *mut Self,
+            ) {
+                // SAFETY (both): forwarded from the caller, on the kernel the CPU has.
+                unsafe {
+                    if use_avx512() {
+                        avx512::$kernels::pack_columns(src, ld, kc, w, width, dst)
+                    } else {
+                        avx2::$kernels::pack_columns(src, ld, kc, w, width, dst)
+                    }
+                }
+            }
+
+            unsafe fn pack_windows(
+                src: *const Self,
+                offsets: *const usize,
+                kc: usize,
+                w: usize,
+                width: usize,
+                dst: *mut Self,
+            ) {
+                // SAFETY (both): forwarded from the caller, on the kernel the CPU has.
+                unsafe {
+                    if use_avx512() {
+                        avx512::$kernels::pack_windows(src, offsets, kc, w, width, dst)
+                    } else {
+                        avx2::$kernels::pack_windows(src, offsets, kc, w, width, dst)
+                    }
+                }
+            }
+
+            unsafe fn micro(
+                h: usize,
+                kc: usize,
+                a: *const Self,
+                b: *const Self,
+                c: *mut Self,
+                ldc: usize,
+                w: usize,
+                overwrite: bool,
+            ) {
+                // SAFETY (both): forwarded from the caller, on the kernel the CPU has.
+                unsafe {
+                    if use_avx512() {
+                        avx512::$kernels::micro(h, kc, a, b, c, ldc, w, overwrite)
+                    } else {
+                        avx2::$kernels::micro(h, kc, a, b, c, ldc, w, overwrite)
+                    }
+                }
+            }
+
+            unsafe fn micro_rows(
+                h: usize,
+                kc: usize,
+                a: *const Self,
+                src: *const Self,
+                offsets: *const usize,
+                c: *mut Self,
+                ldc: usize,
+                w: usize,
+                overwrite: bool,
+            ) {
+                // SAFETY (both): forwarded from the caller, on the kernel the CPU has.
+                unsafe {
+                    if use_avx512() {
+                        avx512::$kernels::micro_rows(h, kc, a, src, offsets, c, ldc, w, overwrite)
+                    } else {
+                        avx2::$kernels::micro_rows(h, kc, a, src, offsets, c, ldc, w, overwrite)
+                    }
+                }
+            }
+
+            unsafe fn dot(
+                mi: usize,
+                n: usize,
+                a: *const Self,
+                lda: usize,
+                src: *const Self,
+                offsets: &[usize; DOT_NK],
+                c: *mut Self,
+                ldc: usize,
+                nk: usize,
+                accumulate: bool,
+            ) {
+                // SAFETY (both): forwarded from the caller, on the kernel the CPU has.
+                unsafe {
+                    if use_avx512() {
+                        avx512::$kernels::dot(mi, n, a, lda, src, offsets, c, ldc, nk, accumulate)
+                    } else {
+                        avx2::$kernels::dot(mi, n, a, lda, src, offsets, c, ldc, nk, accumulate)
+                    }
+                }
+            }
+        }
+    };
+}
+
+element!(f32, kc = 256, zmm_lanes = 16, f32_kernel);
+element!(f64, kc = 128, zmm_lanes = 8, f64_kernel);
+
+/// `c = a·b` (or `c += a·b`) with the blocked kernel.
 ///
 /// # Safety
-/// The CPU must support AVX-512F.
-#[target_feature(enable = "avx512f")]
+/// A kernel must be available ([`available`]).
 pub(super) unsafe fn gemm<T: Element>(a: MatRef<T>, b: MatRef<T>, c: &mut [T], accumulate: bool) {
-    // SAFETY: AVX-512F is available (our contract).
+    // SAFETY: a kernel is available (our contract).
     unsafe { gemm_from(LeftOperand::Matrix(a), b, c, accumulate) }
 }
 
 /// `c = a·b` (or `c += a·b`) for an `a` packed beforehand by [`pack_whole_a`].
 ///
 /// # Safety
-/// The CPU must support AVX-512F, and `a` must come from `pack_whole_a` (with this element
+/// A kernel must be available ([`available`]), and `a` must come from `pack_whole_a` (with this element
 /// type's blocking).
-#[target_feature(enable = "avx512f")]
 pub(super) unsafe fn gemm_packed<T: Element>(
     a: &PackedBlocks<T>,
     b: MatRef<T>,
     c: &mut [T],
     accumulate: bool,
 ) {
-    // SAFETY: AVX-512F is available and `a` was packed for this blocking (our contract).
+    // SAFETY: a kernel is available and `a` was packed for this blocking (our contract).
     unsafe { gemm_from(LeftOperand::Packed(a), b, c, accumulate) }
 }
 
@@ -167,8 +298,7 @@ pub(super) struct PackedBlocks<T> {
 /// Packs all of `a` once, as [`gemm`] packs it on every call.
 ///
 /// # Safety
-/// The CPU must support AVX-512F.
-#[target_feature(enable = "avx512f")]
+/// A kernel must be available ([`available`]).
 pub(super) unsafe fn pack_whole_a<T: Element>(a: MatRef<T>) -> PackedBlocks<T> {
     let mut blocks = Vec::new();
     for ic in (0..a.rows).step_by(MC) {
@@ -176,7 +306,7 @@ pub(super) unsafe fn pack_whole_a<T: Element>(a: MatRef<T>) -> PackedBlocks<T> {
         for pk in (0..a.cols).step_by(KB) {
             let kb = KB.min(a.cols - pk);
             let mut block = vec![T::default(); mc * kb];
-            // SAFETY: AVX-512F is available (our contract).
+            // SAFETY: a kernel is available (our contract).
             unsafe { pack_a(a, (ic, mc), (pk, kb), &mut block, false) };
             blocks.push(block);
         }
@@ -198,8 +328,7 @@ enum LeftOperand<'a, T> {
 /// The blocked product of [`gemm`] and [`gemm_packed`].
 ///
 /// # Safety
-/// The CPU must support AVX-512F; a packed `a` must come from `pack_whole_a`.
-#[target_feature(enable = "avx512f")]
+/// A kernel must be available ([`available`]); a packed `a` must come from `pack_whole_a`.
 unsafe fn gemm_from<T: Element>(a: LeftOperand<T>, b: MatRef<T>, c: &mut [T], accumulate: bool) {
     let (m, k) = match a {
         LeftOperand::Matrix(a) => (a.rows, a.cols),
@@ -227,7 +356,7 @@ unsafe fn gemm_from<T: Element>(a: LeftOperand<T>, b: MatRef<T>, c: &mut [T], ac
             let a_pack: &[T] = match a {
                 LeftOperand::Matrix(a) => {
                     let a_pack = a_buf.slice::<T>(mc * kb);
-                    // SAFETY: AVX-512F is available (our contract).
+                    // SAFETY: a kernel is available (our contract).
                     unsafe { pack_a(a, (ic, mc), (pk, kb), a_pack, par) };
                     a_pack
                 }
@@ -242,7 +371,7 @@ unsafe fn gemm_from<T: Element>(a: LeftOperand<T>, b: MatRef<T>, c: &mut [T], ac
                 for p0 in (0..kb).step_by(T::KC) {
                     let kc = T::KC.min(kb - p0);
                     let b_pack = b_buf.slice::<T>(nc.div_ceil(T::NR) * T::NR * kc);
-                    // SAFETY: AVX-512F is available (our contract).
+                    // SAFETY: a kernel is available (our contract).
                     unsafe { pack_b(b, (pk + p0, kc), (jc, nc), b_pack, par) };
                     let step = Step {
                         a_pack: &a_pack[p0 * mc..][..kc * mc],
@@ -255,7 +384,7 @@ unsafe fn gemm_from<T: Element>(a: LeftOperand<T>, b: MatRef<T>, c: &mut [T], ac
                         overwrite: !accumulate && pk + p0 == 0,
                         out,
                     };
-                    // SAFETY: AVX-512F is available (our contract); the tiles partition the
+                    // SAFETY: a kernel is available (our contract); the tiles partition the
                     // step's `mc × nc` block of C, so no two tasks write the same element.
                     let run = |tile: &Tile| unsafe { step.run(tile) };
                     if par && tiles.len() > 1 {
@@ -313,7 +442,7 @@ impl<T: Element> Step<'_, T> {
     /// Runs the micro-kernel over one tile: each B panel (kept in L1) against each A panel.
     ///
     /// # Safety
-    /// AVX-512F must be available, and no other thread may access the tile's elements of C.
+    /// A kernel must be available ([`available`]), and no other thread may access the tile's elements of C.
     unsafe fn run(&self, tile: &Tile) {
         let (nr, kc) = (T::NR, self.kc);
         for r in tile.cols.clone() {
@@ -323,7 +452,7 @@ impl<T: Element> Step<'_, T> {
                 let (first, h) = a_panel::<T>(self.mc, q);
                 let a_rows = &self.a_pack[first * kc..][..h * kc];
                 let c_off = (self.corner.0 + first) * self.ldc + self.corner.1 + r * nr;
-                // SAFETY: AVX-512F is available (our contract); `1 <= h <= MR`, `w <= NR`; the
+                // SAFETY: a kernel is available (our contract); `1 <= h <= MR`, `w <= NR`; the
                 // panels hold `kc * h` and `kc * NR` values, and the B panel starts a multiple of
                 // `kc * NR` elements (of 64 bytes) into a 64-byte-aligned buffer; rows
                 // `first ..+h`, columns `r·NR ..+w` of the block lie inside C and in this tile.
@@ -350,9 +479,8 @@ impl<T: Element> Step<'_, T> {
 /// in `KC` steps in order, as in `gemm`, so the rounding is the same kind.
 ///
 /// # Safety
-/// The CPU must support AVX-512F, and the shapes must have been checked (`gemm::gemm_rows`):
+/// A kernel must be available ([`available`]), and the shapes must have been checked (`gemm::gemm_rows`):
 /// `a.cols == b.offsets.len()`, `c.len() == a.rows * b.cols`, every window inside `b.src`.
-#[target_feature(enable = "avx512f")]
 pub(super) unsafe fn gemm_rows<T: Element>(a: MatRef<T>, b: Rows<T>, c: &mut [T]) {
     let (m, k, n) = (a.rows, a.cols, b.cols);
     let (mr, nr) = (T::MR, T::NR);
@@ -362,7 +490,7 @@ pub(super) unsafe fn gemm_rows<T: Element>(a: MatRef<T>, b: Rows<T>, c: &mut [T]
         for pk in (0..k).step_by(KB) {
             let kb = KB.min(k - pk);
             let a_pack = a_buf.slice::<T>(mc * kb);
-            // SAFETY: AVX-512F is available (our contract).
+            // SAFETY: a kernel is available (our contract).
             unsafe { pack_a(a, (ic, mc), (pk, kb), a_pack, false) };
             for p0 in (0..kb).step_by(T::KC) {
                 let kc = T::KC.min(kb - p0);
@@ -373,7 +501,7 @@ pub(super) unsafe fn gemm_rows<T: Element>(a: MatRef<T>, b: Rows<T>, c: &mut [T]
                     for q in 0..mc.div_ceil(mr) {
                         let (first, h) = a_panel::<T>(mc, q);
                         let a_rows = &a_step[first * kc..][..h * kc];
-                        // SAFETY: AVX-512F is available; `1 <= h <= MR`, `w <= NR`; each window
+                        // SAFETY: a kernel is available; `1 <= h <= MR`, `w <= NR`; each window
                         // holds `b.cols >= r·NR + w` values (checked by the caller), so the
                         // rows start `r·NR` into them address `w` values; C's rows
                         // `ic + first ..+h`, columns `r·NR ..+w` lie inside `c`.
@@ -405,10 +533,9 @@ pub(super) unsafe fn gemm_rows<T: Element>(a: MatRef<T>, b: Rows<T>, c: &mut [T]
 /// (`col_stride == 1`).
 ///
 /// # Safety
-/// The CPU must support AVX-512F, and the shapes must have been checked (`gemm::gemm_rows_t`):
+/// A kernel must be available ([`available`]), and the shapes must have been checked (`gemm::gemm_rows_t`):
 /// `a.cols == b.cols`, `a.col_stride == 1`, `c.len() == a.rows * b.offsets.len()`, every
 /// window inside `b.src` and every row of `a` inside `a.data`.
-#[target_feature(enable = "avx512f")]
 pub(super) unsafe fn gemm_rows_t<T: Element>(
     a: MatRef<T>,
     b: Rows<T>,
@@ -430,7 +557,6 @@ pub(super) unsafe fn gemm_rows_t<T: Element>(
 ///
 /// # Safety
 /// As for [`gemm_rows_t`].
-#[target_feature(enable = "avx512f")]
 unsafe fn gemm_rows_t_packed<T: Element>(a: MatRef<T>, b: Rows<T>, c: &mut [T], accumulate: bool) {
     let (m, depth, n) = (a.rows, b.cols, b.offsets.len());
     let (mr, nr) = (T::MR, T::NR);
@@ -440,7 +566,7 @@ unsafe fn gemm_rows_t_packed<T: Element>(a: MatRef<T>, b: Rows<T>, c: &mut [T], 
         for pk in (0..depth).step_by(KB) {
             let kb = KB.min(depth - pk);
             let a_pack = a_buf.slice::<T>(mc * kb);
-            // SAFETY: AVX-512F is available (our contract).
+            // SAFETY: a kernel is available (our contract).
             unsafe { pack_a(a, (ic, mc), (pk, kb), a_pack, false) };
             for p0 in (0..kb).step_by(T::KC) {
                 let kc = T::KC.min(kb - p0);
@@ -448,7 +574,7 @@ unsafe fn gemm_rows_t_packed<T: Element>(a: MatRef<T>, b: Rows<T>, c: &mut [T], 
                 let panel = b_buf.slice::<T>(kc * nr);
                 for r in 0..n.div_ceil(nr) {
                     let w = nr.min(n - r * nr);
-                    // SAFETY: AVX-512F is available; windows `r·NR ..+w` exist and each holds
+                    // SAFETY: a kernel is available; windows `r·NR ..+w` exist and each holds
                     // `b.cols >= pk + p0 + kc` values (checked by the caller); the panel holds
                     // `kc·NR` values and starts a 64-byte-aligned buffer.
                     unsafe {
@@ -464,7 +590,7 @@ unsafe fn gemm_rows_t_packed<T: Element>(a: MatRef<T>, b: Rows<T>, c: &mut [T], 
                     for q in 0..mc.div_ceil(mr) {
                         let (first, h) = a_panel::<T>(mc, q);
                         let a_rows = &a_step[first * kc..][..h * kc];
-                        // SAFETY: AVX-512F is available; `1 <= h <= MR`, `w <= NR`; the panels
+                        // SAFETY: a kernel is available; `1 <= h <= MR`, `w <= NR`; the panels
                         // hold `kc·h` and `kc·NR` values (B's aligned); C's rows `ic + first ..+h`,
                         // columns `r·NR ..+w` lie inside `c`.
                         unsafe {
@@ -490,7 +616,6 @@ unsafe fn gemm_rows_t_packed<T: Element>(a: MatRef<T>, b: Rows<T>, c: &mut [T], 
 ///
 /// # Safety
 /// As for [`gemm_rows_t`].
-#[target_feature(enable = "avx512f")]
 unsafe fn gemm_rows_t_dot<T: Element>(a: MatRef<T>, b: Rows<T>, c: &mut [T], accumulate: bool) {
     let (m, n, k) = (a.rows, b.cols, b.offsets.len());
     // Bands of A's rows small enough to stay in L1 while every window passes by them, each
@@ -505,7 +630,7 @@ unsafe fn gemm_rows_t_dot<T: Element>(a: MatRef<T>, b: Rows<T>, c: &mut [T], acc
             let offsets = std::array::from_fn(|j| b.offsets[k0 + j.min(nk - 1)]);
             for i0 in (band0..band_end).step_by(DOT_MI) {
                 let mi = DOT_MI.min(band_end - i0);
-                // SAFETY: AVX-512F is available; `1 <= mi <= DOT_MI`, `nk <= DOT_NK`; rows
+                // SAFETY: a kernel is available; `1 <= mi <= DOT_MI`, `nk <= DOT_NK`; rows
                 // `i0..i0 + mi` of `a` and the windows hold `n` values (checked by the caller);
                 // C's rows `i0 ..+mi`, columns `k0 ..+nk` lie inside `c`.
                 unsafe {

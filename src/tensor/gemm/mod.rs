@@ -5,7 +5,11 @@
 //!
 //! # Implementation
 //! On x86-64 CPUs with AVX-512F (detected at run time) both `f32` and `f64` use our own BLIS-style
-//! kernel (`driver`, `pack`, `avx512`); elsewhere they fall back to matrixmultiply (`fallback`).
+//! kernel (`driver`, `pack`, `avx512`). On x86-64 CPUs without it but with AVX2 and FMA the same
+//! driver runs AVX2 kernels (`avx2`) that do the same floating-point operations on every element
+//! of C in the same order, so that results — a convolution, a training run — are bit-identical
+//! on both kinds of CPU. Elsewhere they fall back to matrixmultiply (`fallback`): deterministic
+//! too, but rounded differently.
 //!
 //! **Micro-kernel** (`avx512`): a tile of `h <= MR = 14` rows × `NR` columns of C, `NR` being two
 //! zmm vectors (32 `f32` or 16 `f64`). Its 28 accumulators, two B vectors and one broadcast A
@@ -43,11 +47,15 @@
 //! in order `0, KC, 2·KC, ...` (the K loop is never split across tasks, and `KB` is a multiple of
 //! `KC`). So each element is `((c0 + s_0) + s_1) + ...` with the same `s_i`, rounded the same
 //! way, whatever the tiling, the thread count or the scheduling; all block and tile sizes are
-//! constants or functions of the shape alone. Tests check bit equality for 1, 2 and 3 threads.
+//! constants or functions of the shape alone. Tests check bit equality for 1, 2 and 3 threads,
+//! and that both kernels give exactly the bits of a scalar evaluation of that order
+//! (`f32::mul_add` per product).
 //! (The fallback is deterministic for the same reasons; see `fallback`.)
 
 use super::Float;
 
+#[cfg(target_arch = "x86_64")]
+mod avx2;
 #[cfg(target_arch = "x86_64")]
 mod avx512;
 #[cfg(target_arch = "x86_64")]
@@ -55,6 +63,8 @@ mod driver;
 mod fallback;
 #[cfg(target_arch = "x86_64")]
 mod pack;
+#[cfg(target_arch = "x86_64")]
+mod source;
 #[cfg(test)]
 mod tests;
 
@@ -281,8 +291,8 @@ macro_rules! impl_gemm {
         impl Gemm for $t {
             fn pack_a(a: MatRef<Self>) -> PackedA<Self> {
                 #[cfg(target_arch = "x86_64")]
-                if is_x86_feature_detected!("avx512f") {
-                    // SAFETY: AVX-512F was detected at run time.
+                if driver::available() {
+                    // SAFETY: a kernel was detected at run time.
                     let blocks = unsafe { driver::pack_whole_a(a) };
                     return PackedA {
                         rows: a.rows,
@@ -303,7 +313,7 @@ macro_rules! impl_gemm {
             fn gemm_packed(a: &PackedA<Self>, b: MatRef<Self>, c: &mut [Self], accumulate: bool) {
                 match &a.packed {
                     #[cfg(target_arch = "x86_64")]
-                    // SAFETY: the blocks were packed by the AVX-512 path, so it was detected.
+                    // SAFETY: the blocks were packed by the kernel's path, so a kernel was detected.
                     Packed::Blocks(blocks) => unsafe {
                         driver::gemm_packed(blocks, b, c, accumulate)
                     },
@@ -316,8 +326,8 @@ macro_rules! impl_gemm {
 
             fn gemm(a: MatRef<Self>, b: MatRef<Self>, c: &mut [Self], accumulate: bool) {
                 #[cfg(target_arch = "x86_64")]
-                if is_x86_feature_detected!("avx512f") {
-                    // SAFETY: AVX-512F was detected at run time.
+                if driver::available() {
+                    // SAFETY: a kernel was detected at run time.
                     return unsafe { driver::gemm(a, b, c, accumulate) };
                 }
                 $fallback(a, b, c, accumulate)
@@ -325,8 +335,8 @@ macro_rules! impl_gemm {
 
             fn gemm_rows(a: MatRef<Self>, b: Rows<Self>, c: &mut [Self]) {
                 #[cfg(target_arch = "x86_64")]
-                if is_x86_feature_detected!("avx512f") {
-                    // SAFETY: AVX-512F was detected; `gemm::gemm_rows` checked the shapes.
+                if driver::available() {
+                    // SAFETY: a kernel was detected; `gemm::gemm_rows` checked the shapes.
                     return unsafe { driver::gemm_rows(a, b, c) };
                 }
                 let b_mat = b.to_vec();
@@ -336,10 +346,10 @@ macro_rules! impl_gemm {
 
             fn gemm_rows_t(a: MatRef<Self>, b: Rows<Self>, c: &mut [Self], accumulate: bool) {
                 #[cfg(target_arch = "x86_64")]
-                if is_x86_feature_detected!("avx512f") {
+                if driver::available() {
                     let mut copy = Vec::new();
                     let a = contiguous_rows(a, &mut copy);
-                    // SAFETY: AVX-512F was detected; `gemm::gemm_rows_t` checked the shapes and
+                    // SAFETY: a kernel was detected; `gemm::gemm_rows_t` checked the shapes and
                     // `a`'s rows are contiguous and inside its data.
                     return unsafe { driver::gemm_rows_t(a, b, c, accumulate) };
                 }

@@ -17,7 +17,7 @@ use std::cell::Cell;
 /// dimension is contiguous, so the common row-major and transposed layouts read memory in order.
 ///
 /// # Safety
-/// AVX-512F must be available.
+/// A kernel must be available (`driver::available`).
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 unsafe fn pack_panel<T: Element>(
@@ -51,7 +51,7 @@ unsafe fn pack_panel<T: Element>(
                 "gemm: operand slice too short"
             );
         }
-        // SAFETY: AVX-512F is available (our contract); the assertion bounds every source
+        // SAFETY: a kernel is available (our contract); the assertion bounds every source
         // column, and `dst` holds `kc * width` values.
         unsafe { T::pack_columns(src[off..].as_ptr(), s_x, kc, w, width, dst.as_mut_ptr()) };
     } else {
@@ -76,8 +76,7 @@ const STRIP_ROWS: usize = 32;
 /// (panel `r` holds columns `j0 + r·NR ..`, zero past `nc`), in parallel if `par`.
 ///
 /// # Safety
-/// AVX-512F must be available.
-#[target_feature(enable = "avx512f")]
+/// A kernel must be available (`driver::available`).
 pub(super) unsafe fn pack_b<T: Element>(
     b: MatRef<T>,
     (k0, kc): (usize, usize),
@@ -100,7 +99,7 @@ pub(super) unsafe fn pack_b<T: Element>(
                 strips[t].push(part);
             }
         }
-        // SAFETY (both calls): AVX-512F is available (our contract).
+        // SAFETY (both calls): a kernel is available (our contract).
         let strip = |(t, mut parts): (usize, Vec<&mut [T]>)| unsafe {
             pack_strip(b.data, off + t * STRIP_ROWS * s_k, s_k, nc, &mut parts)
         };
@@ -110,7 +109,7 @@ pub(super) unsafe fn pack_b<T: Element>(
             strips.into_iter().enumerate().for_each(strip);
         }
     } else {
-        // SAFETY (both calls): AVX-512F is available (our contract).
+        // SAFETY (both calls): a kernel is available (our contract).
         let panel = |(r, dst): (usize, &mut [T])| unsafe {
             pack_panel(
                 b.data,
@@ -139,8 +138,7 @@ pub(super) unsafe fn pack_b<T: Element>(
 /// of consecutive panels: `parts[r][p * NR + x]` = column `r·NR + x` of row `p`, zero past `w`.
 ///
 /// # Safety
-/// AVX-512F must be available.
-#[target_feature(enable = "avx512f")]
+/// A kernel must be available (`driver::available`).
 unsafe fn pack_strip<T: Element>(
     src: &[T],
     off: usize,
@@ -173,8 +171,7 @@ unsafe fn pack_strip<T: Element>(
 /// its panels ([`a_panel`]) in order, with no padding, in parallel if `par`.
 ///
 /// # Safety
-/// AVX-512F must be available.
-#[target_feature(enable = "avx512f")]
+/// A kernel must be available (`driver::available`).
 pub(super) unsafe fn pack_a<T: Element>(
     a: MatRef<T>,
     (ic, mc): (usize, usize),
@@ -192,7 +189,7 @@ pub(super) unsafe fn pack_a<T: Element>(
             rest = tail;
         }
     }
-    // SAFETY (both calls): AVX-512F is available (our contract).
+    // SAFETY (both calls): a kernel is available (our contract).
     let panel = |(sub, q, dst): (usize, usize, &mut [T])| unsafe {
         pack_a_panel(a, (ic, mc), pk + sub * T::KC, q, dst)
     };
@@ -217,8 +214,7 @@ pub(super) fn a_panel<T: Element>(mc: usize, q: usize) -> (usize, usize) {
 /// them).
 ///
 /// # Safety
-/// AVX-512F must be available.
-#[target_feature(enable = "avx512f")]
+/// A kernel must be available (`driver::available`).
 unsafe fn pack_a_panel<T: Element>(
     a: MatRef<T>,
     (ic, mc): (usize, usize),
@@ -230,7 +226,7 @@ unsafe fn pack_a_panel<T: Element>(
     let kc = dst.len() / h;
     let off = (ic + first) * a.row_stride + k0 * a.col_stride;
     let (s_k, s_x) = (a.col_stride, a.row_stride);
-    // SAFETY: AVX-512F is available (our contract). A full panel gets a constant width.
+    // SAFETY: a kernel is available (our contract). A full panel gets a constant width.
     unsafe {
         if h == T::MR {
             pack_panel(a.data, off, s_k, s_x, kc, T::MR, T::MR, dst);

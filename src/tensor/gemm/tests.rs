@@ -475,3 +475,230 @@ fn packed_left_operand_gives_the_same_bits() {
     check_packed::<f32>();
     check_packed::<f64>();
 }
+
+#[cfg(target_arch = "x86_64")]
+thread_local! {
+    /// Set by `stated_order::with_avx2`: this thread's kernel calls take the AVX2 kernels even on a CPU with
+    /// AVX-512 (`driver::use_avx512`). Only the calling thread's: products that run in
+    /// parallel would not see it, so the tests below keep to products that do not.
+    pub(super) static AVX2_ONLY: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// The kernels against a scalar evaluation of the order the module doc states.
+#[cfg(target_arch = "x86_64")]
+mod stated_order {
+    use super::*;
+
+    /// `f()` with this thread's GEMM calls on the AVX2 kernels.
+    fn with_avx2<R>(f: impl FnOnce() -> R) -> R {
+        AVX2_ONLY.with(|flag| flag.set(true));
+        let result = f();
+        AVX2_ONLY.with(|flag| flag.set(false));
+        result
+    }
+
+    /// Values in [-1, 1) with all 53 bits (rounded to the element type), from a seeded LCG: products
+    /// and sums of them round in both element types, so the order of the operations shows.
+    fn full_values<T: Float>(len: usize, seed: u64) -> Vec<T> {
+        let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+        (0..len)
+            .map(|_| {
+                s = s
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                T::from_f64_lossy((s >> 11) as f64 / (1u64 << 52) as f64 - 1.0)
+            })
+            .collect()
+    }
+
+    /// The depth of one block of the K loop (`driver::Element::KC`).
+    fn block_depth<T: Float>() -> usize {
+        if T::NAME == "f32" {
+            256
+        } else {
+            128
+        }
+    }
+
+    /// Lanes of one zmm register of `T` (the lane-wise sums of the dot-product kernel).
+    fn zmm_lanes<T: Float>() -> usize {
+        64 / std::mem::size_of::<T>()
+    }
+
+    /// The order the module doc states, evaluated one scalar operation at a time: element `(i, j)`
+    /// is `((c0 + s_0) + s_1) + …` (or `(s_0 + s_1) + …` without `accumulate`), each `s_b` the fused
+    /// multiply-adds of `KC`-block `b` of K in order from `+0`.
+    fn in_block_order<T: Float>(a: MatRef<T>, b: MatRef<T>, c0: &[T], accumulate: bool) -> Vec<T> {
+        let get = |m: MatRef<T>, i: usize, j: usize| m.data[i * m.row_stride + j * m.col_stride];
+        let mut c = c0.to_vec();
+        for i in 0..a.rows {
+            for j in 0..b.cols {
+                for (blk, p0) in (0..a.cols).step_by(block_depth::<T>()).enumerate() {
+                    let end = (p0 + block_depth::<T>()).min(a.cols);
+                    let s = (p0..end).fold(T::zero(), |s, p| get(a, i, p).mul_add(get(b, p, j), s));
+                    let cij = &mut c[i * b.cols + j];
+                    *cij = if blk == 0 && !accumulate { s } else { *cij + s };
+                }
+            }
+        }
+        c
+    }
+
+    /// The dot-product kernel's order: element `(i, k)` summed over `j` lane-wise in `Z` lanes
+    /// (lane `l` fuses the `j ≡ l (mod Z)` in order; past `n` the lanes add `0·0`), then across the
+    /// lanes by halving (`m` plus `m + len` for `len = Z/2, …, 1`), then added to `c0` or not.
+    fn in_dot_order<T: Float>(a: MatRef<T>, bt: MatRef<T>, c0: &[T], accumulate: bool) -> Vec<T> {
+        let get = |m: MatRef<T>, i: usize, j: usize| m.data[i * m.row_stride + j * m.col_stride];
+        let z = zmm_lanes::<T>();
+        let mut c = c0.to_vec();
+        for i in 0..a.rows {
+            for k in 0..bt.cols {
+                let mut lanes = vec![T::zero(); z];
+                for j0 in (0..a.cols).step_by(z) {
+                    for (l, lane) in lanes.iter_mut().enumerate() {
+                        let j = j0 + l;
+                        let (x, y) = if j < a.cols {
+                            (get(a, i, j), get(bt, j, k))
+                        } else {
+                            (T::zero(), T::zero())
+                        };
+                        *lane = x.mul_add(y, *lane);
+                    }
+                }
+                let mut len = z;
+                while len > 1 {
+                    len /= 2;
+                    for m in 0..len {
+                        let upper = lanes[m + len];
+                        lanes[m] += upper;
+                    }
+                }
+                let cik = &mut c[i * bt.cols + k];
+                *cik = if accumulate {
+                    *cik + lanes[0]
+                } else {
+                    lanes[0]
+                };
+            }
+        }
+        c
+    }
+
+    /// The plain sum `c0 + a·b` in order, unfused: what a kernel that did not fuse, or summed in
+    /// another order, could give. The reference must differ from it somewhere, or the bit test
+    /// below could not tell a wrong kernel from a right one.
+    fn unfused<T: Float>(a: MatRef<T>, b: MatRef<T>, c0: &[T], accumulate: bool) -> Vec<T> {
+        let get = |m: MatRef<T>, i: usize, j: usize| m.data[i * m.row_stride + j * m.col_stride];
+        (0..a.rows * b.cols)
+            .map(|e| {
+                let (i, j) = (e / b.cols, e % b.cols);
+                let start = if accumulate { c0[e] } else { T::zero() };
+                (0..a.cols).fold(start, |s, p| s + get(a, i, p) * get(b, p, j))
+            })
+            .collect()
+    }
+
+    /// How many elements of `got` and `want` differ in their bits.
+    fn differing<T: Float>(got: &[T], want: &[T]) -> usize {
+        got.iter()
+            .zip(want)
+            .filter(|(g, w)| g.to_f64_exact().to_bits() != w.to_f64_exact().to_bits())
+            .count()
+    }
+
+    /// The products of every kind the kernels serve, against their scalar order, bit for bit:
+    /// `gemm` (both overwrite and accumulate; several `KC` blocks, a second `KB` block of K, a
+    /// second `MC` block of rows, partial tiles), `gemm_rows` and `gemm_rows_t` with few rows (the
+    /// dot-product tiles) and with many (packed panels). All are small enough to run on the calling
+    /// thread (see [`with_avx2`]). Returns the products' labels and results.
+    fn ordered_products<T: Float>() -> Vec<(String, Vec<T>, Vec<T>)> {
+        let mut out = Vec::new();
+        let mats = |m: usize, k: usize, n: usize, seed: u64| {
+            let a = full_values::<T>(m * k, seed);
+            let b = full_values::<T>(k * n, seed + 1);
+            let c0 = full_values::<T>(m * n, seed + 2);
+            (a, b, c0)
+        };
+        for (s, &(m, k, n)) in [(17, 300, 37), (5, 2100, 40), (460, 130, 3), (1, 1, 1)]
+            .iter()
+            .enumerate()
+        {
+            let (a, b, c0) = mats(m, k, n, 10 * s as u64);
+            let (a, b) = (MatRef::row_major(&a, m, k), MatRef::row_major(&b, k, n));
+            for accumulate in [false, true] {
+                let mut c = c0.clone();
+                gemm(a, b, &mut c, accumulate);
+                let want = in_block_order(a, b, &c0, accumulate);
+                let label = format!("gemm {m}x{k}x{n} accumulate {accumulate}");
+                if k > 1 {
+                    assert!(
+                        differing(&unfused(a, b, &c0, accumulate), &want) > 0,
+                        "{label}: the reference cannot tell fused from unfused sums"
+                    );
+                }
+                out.push((label, c, want));
+            }
+        }
+        for (m, k, n) in [(20, 300, 45), (3, 7, 70)] {
+            let w = WindowOperand::<T>::new(k, n, 41);
+            let a = full_values::<T>(m * k, 42);
+            let a = MatRef::row_major(&a, m, k);
+            let dense = w.dense();
+            let mut c = vec![T::zero(); m * n];
+            gemm_rows(a, w.rows(), &mut c);
+            let want = in_block_order(a, dense.view(), &c, false);
+            out.push((format!("gemm_rows {m}x{k}x{n}"), c, want));
+        }
+        // A·Bᵀ with B the k × n windows: A is m × n, C is m × k, depth n.
+        for (m, n, k) in [(7, 37, 10), (3, 300, 5), (40, 300, 10)] {
+            let w = WindowOperand::<T>::new(k, n, 51);
+            let a = full_values::<T>(m * n, 52);
+            let a = MatRef::row_major(&a, m, n);
+            let dense = w.dense();
+            for accumulate in [false, true] {
+                let c0 = full_values::<T>(m * k, 53);
+                let mut c = c0.clone();
+                gemm_rows_t(a, w.rows(), &mut c, accumulate);
+                let want = if m < 32 {
+                    in_dot_order(a, dense.view().t(), &c0, accumulate)
+                } else {
+                    in_block_order(a, dense.view().t(), &c0, accumulate)
+                };
+                out.push((
+                    format!("gemm_rows_t {m}x{n}x{k} accumulate {accumulate}"),
+                    c,
+                    want,
+                ));
+            }
+        }
+        out
+    }
+
+    /// Asserts that every product of [`ordered_products`] has exactly its reference's bits.
+    fn assert_in_order<T: Float>(kernel: &str, products: Vec<(String, Vec<T>, Vec<T>)>) {
+        for (label, got, want) in products {
+            let n = differing(&got, &want);
+            assert_eq!(
+                n,
+                0,
+                "{kernel} {} {label}: {n} elements differ from the stated order",
+                T::NAME
+            );
+        }
+    }
+
+    /// Both kernels compute the order the module doc states, bit for bit — so they give the same
+    /// bits as each other, and a run is the same on a CPU with AVX-512 and on one with only AVX2.
+    /// (Each kernel is checked on the CPUs that have it; on a CPU with AVX-512 both are.)
+    #[test]
+    fn both_kernels_compute_the_stated_order() {
+        if is_x86_feature_detected!("avx512f") {
+            assert_in_order("avx512", ordered_products::<f32>());
+            assert_in_order("avx512", ordered_products::<f64>());
+        }
+        if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
+            assert_in_order("avx2", with_avx2(ordered_products::<f32>));
+            assert_in_order("avx2", with_avx2(ordered_products::<f64>));
+        }
+    }
+}
