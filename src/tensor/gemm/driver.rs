@@ -149,6 +149,17 @@ fn use_avx512() -> bool {
     is_x86_feature_detected!("avx512f")
 }
 
+/// `kernels::f(args)` of the AVX-512 kernel module, or on CPUs without AVX-512 of the AVX2 one.
+macro_rules! on_kernel {
+    ($kernels:ident :: $f:ident ($($arg:expr),*)) => {
+        if use_avx512() {
+            avx512::$kernels::$f($($arg),*)
+        } else {
+            avx2::$kernels::$f($($arg),*)
+        }
+    };
+}
+
 /// `Element` for one type: its blocking constants, and each kernel call sent to the AVX-512 or
 /// the AVX2 kernel module.
 macro_rules! element {
@@ -166,14 +177,8 @@ macro_rules! element {
                 width: usize,
                 dst: *mut Self,
             ) {
-                // SAFETY (both): forwarded from the caller, on the kernel the CPU has.
-                unsafe {
-                    if use_avx512() {
-                        avx512::$kernels::pack_columns(src, ld, kc, w, width, dst)
-                    } else {
-                        avx2::$kernels::pack_columns(src, ld, kc, w, width, dst)
-                    }
-                }
+                // SAFETY: forwarded from the caller, on the kernel the CPU has.
+                unsafe { on_kernel!($kernels::pack_columns(src, ld, kc, w, width, dst)) }
             }
 
             unsafe fn pack_windows(
@@ -184,14 +189,8 @@ macro_rules! element {
                 width: usize,
                 dst: *mut Self,
             ) {
-                // SAFETY (both): forwarded from the caller, on the kernel the CPU has.
-                unsafe {
-                    if use_avx512() {
-                        avx512::$kernels::pack_windows(src, offsets, kc, w, width, dst)
-                    } else {
-                        avx2::$kernels::pack_windows(src, offsets, kc, w, width, dst)
-                    }
-                }
+                // SAFETY: forwarded from the caller, on the kernel the CPU has.
+                unsafe { on_kernel!($kernels::pack_windows(src, offsets, kc, w, width, dst)) }
             }
 
             unsafe fn micro(
@@ -204,14 +203,8 @@ macro_rules! element {
                 w: usize,
                 overwrite: bool,
             ) {
-                // SAFETY (both): forwarded from the caller, on the kernel the CPU has.
-                unsafe {
-                    if use_avx512() {
-                        avx512::$kernels::micro(h, kc, a, b, c, ldc, w, overwrite)
-                    } else {
-                        avx2::$kernels::micro(h, kc, a, b, c, ldc, w, overwrite)
-                    }
-                }
+                // SAFETY: forwarded from the caller, on the kernel the CPU has.
+                unsafe { on_kernel!($kernels::micro(h, kc, a, b, c, ldc, w, overwrite)) }
             }
 
             unsafe fn micro_rows(
@@ -225,13 +218,11 @@ macro_rules! element {
                 w: usize,
                 overwrite: bool,
             ) {
-                // SAFETY (both): forwarded from the caller, on the kernel the CPU has.
+                // SAFETY: forwarded from the caller, on the kernel the CPU has.
                 unsafe {
-                    if use_avx512() {
-                        avx512::$kernels::micro_rows(h, kc, a, src, offsets, c, ldc, w, overwrite)
-                    } else {
-                        avx2::$kernels::micro_rows(h, kc, a, src, offsets, c, ldc, w, overwrite)
-                    }
+                    on_kernel!($kernels::micro_rows(
+                        h, kc, a, src, offsets, c, ldc, w, overwrite
+                    ))
                 }
             }
 
@@ -247,13 +238,11 @@ macro_rules! element {
                 nk: usize,
                 accumulate: bool,
             ) {
-                // SAFETY (both): forwarded from the caller, on the kernel the CPU has.
+                // SAFETY: forwarded from the caller, on the kernel the CPU has.
                 unsafe {
-                    if use_avx512() {
-                        avx512::$kernels::dot(mi, n, a, lda, src, offsets, c, ldc, nk, accumulate)
-                    } else {
-                        avx2::$kernels::dot(mi, n, a, lda, src, offsets, c, ldc, nk, accumulate)
-                    }
+                    on_kernel!($kernels::dot(
+                        mi, n, a, lda, src, offsets, c, ldc, nk, accumulate
+                    ))
                 }
             }
         }

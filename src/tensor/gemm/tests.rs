@@ -6,13 +6,19 @@ use crate::tensor::Float;
 
 /// Values in [-1, 1) with at most 24 significant bits (exact in f32), from a seeded LCG.
 fn values<T: Float>(len: usize, seed: u64) -> Vec<T> {
+    lcg_values(len, seed, 24)
+}
+
+/// Values in [-1, 1) with `bits` significant bits (at most 53; rounded to the element type),
+/// from a seeded LCG.
+fn lcg_values<T: Float>(len: usize, seed: u64, bits: u32) -> Vec<T> {
     let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
     (0..len)
         .map(|_| {
             s = s
                 .wrapping_mul(6364136223846793005)
                 .wrapping_add(1442695040888963407);
-            T::from_f64_lossy((s >> 40) as f64 / (1u64 << 23) as f64 - 1.0)
+            T::from_f64_lossy((s >> (64 - bits)) as f64 / (1u64 << (bits - 1)) as f64 - 1.0)
         })
         .collect()
 }
@@ -497,18 +503,10 @@ mod stated_order {
         result
     }
 
-    /// Values in [-1, 1) with all 53 bits (rounded to the element type), from a seeded LCG: products
-    /// and sums of them round in both element types, so the order of the operations shows.
+    /// Values in [-1, 1) with all 53 bits (rounded to the element type): products and sums
+    /// of them round in both element types, so the order of the operations shows.
     fn full_values<T: Float>(len: usize, seed: u64) -> Vec<T> {
-        let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
-        (0..len)
-            .map(|_| {
-                s = s
-                    .wrapping_mul(6364136223846793005)
-                    .wrapping_add(1442695040888963407);
-                T::from_f64_lossy((s >> 11) as f64 / (1u64 << 52) as f64 - 1.0)
-            })
-            .collect()
+        lcg_values(len, seed, 53)
     }
 
     /// The depth of one block of the K loop (`driver::Element::KC`).
