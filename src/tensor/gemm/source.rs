@@ -10,20 +10,13 @@ pub(super) trait RowSource<T>: Copy {
 }
 
 /// Rows at a fixed stride: row `p` at `base + p·stride` (a packed panel, or a strided operand).
+#[derive(Clone, Copy)]
 pub(super) struct Strided<T> {
     pub(super) base: *const T,
     pub(super) stride: usize,
 }
 
-impl<T> Clone for Strided<T> {
-    fn clone(&self) -> Self {
-        *self
-    }
-}
-
-impl<T> Copy for Strided<T> {}
-
-impl<T> RowSource<T> for Strided<T> {
+impl<T: Copy> RowSource<T> for Strided<T> {
     #[inline(always)]
     unsafe fn row(self, p: usize) -> *const T {
         // SAFETY: forwarded from the caller.
@@ -32,20 +25,13 @@ impl<T> RowSource<T> for Strided<T> {
 }
 
 /// Windows of one slice: row `p` at `src + offsets[p]`.
+#[derive(Clone, Copy)]
 pub(super) struct Windows<T> {
     pub(super) src: *const T,
     pub(super) offsets: *const usize,
 }
 
-impl<T> Clone for Windows<T> {
-    fn clone(&self) -> Self {
-        *self
-    }
-}
-
-impl<T> Copy for Windows<T> {}
-
-impl<T> RowSource<T> for Windows<T> {
+impl<T: Copy> RowSource<T> for Windows<T> {
     #[inline(always)]
     unsafe fn row(self, p: usize) -> *const T {
         // SAFETY: forwarded from the caller (`offsets` holds at least `p + 1` entries).
@@ -66,18 +52,11 @@ macro_rules! dispatch {
 pub(super) use dispatch;
 
 /// Another source's rows, each starting `by` elements further on (a block of columns of a tile).
+#[derive(Clone, Copy)]
 pub(super) struct Shifted<S> {
     pub(super) rows: S,
     pub(super) by: usize,
 }
-
-impl<S: Copy> Clone for Shifted<S> {
-    fn clone(&self) -> Self {
-        *self
-    }
-}
-
-impl<S: Copy> Copy for Shifted<S> {}
 
 impl<T, S: RowSource<T>> RowSource<T> for Shifted<S> {
     #[inline(always)]
