@@ -13,6 +13,9 @@
 //! - [`io`], [`eval`], [`data`], [`cli`]: images and disparity files, metrics, training data, and
 //!   the `dmio` command line.
 
+// Every public item is documented; CI's clippy (`-D warnings`) holds new ones to it.
+#![warn(missing_docs)]
+
 pub mod autograd;
 pub mod check;
 pub mod cli;

@@ -25,8 +25,12 @@ pub fn tolerances<T: Float>() -> (f64, f64) {
 /// Errors of one case in one dtype.
 #[derive(Clone, Debug)]
 pub struct FixtureResult {
+    /// Relative error of the output against the fixture's `out` (see [`relative_error`]).
     pub forward_error: f64,
+    /// Largest relative error over the gradients (of every input and, for a layer, every
+    /// parameter).
     pub grad_error: f64,
+    /// The PyTorch version that wrote the fixture.
     pub torch_version: String,
 }
 

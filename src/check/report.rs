@@ -15,10 +15,13 @@ pub const SELFCHECK_SEED: u64 = 2024;
 /// One row of the table.
 #[derive(Clone, Debug)]
 pub struct Row {
+    /// The case's name (an op case's or a layer case's).
     pub op: &'static str,
+    /// The gradient check's largest error (see `GradcheckResult::max_error`).
     pub gradcheck_error: f64,
     /// `(forward, gradient)` errors against torch in f32 and f64, or the reason they are missing.
     pub f32: Result<(f64, f64), String>,
+    /// The same in f64.
     pub f64: Result<(f64, f64), String>,
 }
 

@@ -105,8 +105,11 @@ pub struct ModelArgs {
 
 /// A loaded network, the iteration count and the enlargement (`--upscale`) to run it with.
 pub struct Model {
+    /// The network, loaded and in evaluation mode.
     pub net: Dmio<f32>,
+    /// Update iterations per pair: `--iters`, or the config's `infer_iters`.
     pub iters: usize,
+    /// The factor `U` the pair is enlarged by before the network runs (`--upscale`, 1 to 4).
     pub upscale: usize,
 }
 

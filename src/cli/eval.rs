@@ -55,8 +55,10 @@ pub struct EvalArgs {
     #[arg(long)]
     pub per_image: bool,
     #[command(flatten)]
+    /// The network options (checkpoint, preset, iterations, maximum disparity, upscale).
     pub model: ModelArgs,
     #[command(flatten)]
+    /// Where the predicted disparity goes (`--out`, `--png16`, `--color`; one-pair mode only).
     pub output: OutputArgs,
 }
 

@@ -101,8 +101,10 @@ pub struct InferArgs {
     #[arg(long, value_name = "K", default_value_t = 1)]
     pub downscale: usize,
     #[command(flatten)]
+    /// The network options (checkpoint, preset, iterations, maximum disparity, upscale).
     pub model: ModelArgs,
     #[command(flatten)]
+    /// Where the disparity map goes: `--out` (PFM), `--png16` (KITTI PNG), `--color` (Turbo PNG).
     pub output: OutputArgs,
 }
 

@@ -32,6 +32,7 @@ pub struct TrainCliArgs {
     /// Total optimiser steps of the run (fixes the one-cycle schedule).
     #[arg(long)]
     pub steps: Option<u64>,
+    /// Pairs per optimiser step (default 4).
     #[arg(long)]
     pub batch: Option<usize>,
     /// Training crop: height and width, multiples of 32.
@@ -43,6 +44,7 @@ pub struct TrainCliArgs {
     /// Maximum learning rate.
     #[arg(long)]
     pub lr: Option<f64>,
+    /// Seed of the weights, the data stream and the bridge times (default 0).
     #[arg(long)]
     pub seed: Option<u64>,
     /// What each training iteration is fed: teacher-forced (the bridge state from the ground

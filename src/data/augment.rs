@@ -21,24 +21,39 @@ use rand_chacha::ChaCha8Rng;
 /// A rectangle of the right image filled by the eraser (clipped at the border when applied).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Rect {
+    /// Left column of the rectangle, in pixels of the input image.
     pub x0: usize,
+    /// Top row, in pixels of the input image.
     pub y0: usize,
+    /// Width in pixels (drawn from `eraser_size`).
     pub width: usize,
+    /// Height in pixels (drawn from `eraser_size`).
     pub height: usize,
 }
 
 /// The photometric draw: one parameter set for both views, or one each.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum PhotometricDraw {
+    /// One draw applied to both views as one picture.
     Symmetric(JitterDraw),
-    Asymmetric { left: JitterDraw, right: JitterDraw },
+    /// Independent draws for the two views (probability `asymmetric_prob`).
+    Asymmetric {
+        /// The left view's draw.
+        left: JitterDraw,
+        /// The right view's draw.
+        right: JitterDraw,
+    },
 }
 
 /// The crop window: left image and disparity at `(y0, x0)`, right image at `(y_right, x0)`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Window {
+    /// Top row of the left image's and the disparity's crop, in pixels of the resized image.
     pub y0: usize,
+    /// Left column of every crop, in pixels of the resized image.
     pub x0: usize,
+    /// Top row of the right image's crop: `y0` shifted by up to ±2 rows with the dense augmentor's
+    /// `y_jitter`, else `y0`.
     pub y_right: usize,
 }
 
@@ -69,13 +84,17 @@ pub struct DenseAugmentor {
 /// Every random choice of one dense augmentation.
 #[derive(Clone, Debug, PartialEq)]
 pub struct DenseDraw {
+    /// The colour jitter of the two views.
     pub photometric: PhotometricDraw,
+    /// The right-image rectangles to erase (none, one or two).
     pub erase: Vec<Rect>,
     /// `(s_y, s_x)`.
     pub scale: (f64, f64),
     /// The resized size `(H', W')`.
     pub resized: (usize, usize),
+    /// The crop window in the resized image.
     pub window: Window,
+    /// The output `(height, width)`, copied from the augmentor.
     pub crop: (usize, usize),
 }
 
@@ -205,12 +224,17 @@ pub struct SparseAugmentor {
 /// Every random choice of one sparse augmentation.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SparseDraw {
+    /// The colour jitter, the same for both views.
     pub photometric: JitterDraw,
+    /// The right-image rectangles to erase (none, one or two).
     pub erase: Vec<Rect>,
     /// `Some((s_y, s_x))` (with `s_y = s_x`) when the resize is applied.
     pub scale: Option<(f64, f64)>,
+    /// The size `(H', W')` after the resize (the input size when `scale` is `None`).
     pub resized: (usize, usize),
+    /// The crop window, the same for both views (`y_right = y0`).
     pub window: Window,
+    /// The output `(height, width)`, copied from the augmentor.
     pub crop: (usize, usize),
 }
 

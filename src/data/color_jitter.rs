@@ -25,8 +25,11 @@ const CODE_PI: f32 = 3.14;
 /// The ranges the four factors are drawn from (uniform, `[lo, hi)`).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ColorJitter {
+    /// Range of the brightness factor `β`.
     pub brightness: (f32, f32),
+    /// Range of the contrast factor `κ`.
     pub contrast: (f32, f32),
+    /// Range of the saturation factor `σ`.
     pub saturation: (f32, f32),
     /// Hue shift as a fraction of the hue circle.
     pub hue: (f32, f32),
@@ -35,19 +38,28 @@ pub struct ColorJitter {
 /// One of the four operations.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum JitterOp {
+    /// `out = β·in`.
     Brightness,
+    /// `out = m + κ·(in − m)`, `m` the rounded mean grey of the picture.
     Contrast,
+    /// `out = gray + σ·(in − gray)` per pixel.
     Saturation,
+    /// The hue rotated by `η` turns in HSV.
     Hue,
 }
 
 /// One drawn parameter set: the order of the operations and their factors.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct JitterDraw {
+    /// The order in which the four operations run (a uniform permutation).
     pub order: [JitterOp; 4],
+    /// The brightness factor `β` (1: no change).
     pub brightness: f32,
+    /// The contrast factor `κ` (1: no change).
     pub contrast: f32,
+    /// The saturation factor `σ` (1: no change).
     pub saturation: f32,
+    /// The hue shift `η` in turns of the hue circle (0: no change).
     pub hue: f32,
 }
 

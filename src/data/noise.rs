@@ -29,6 +29,7 @@ pub struct Octave {
     pub cell: f64,
     /// `cos θ`, `sin θ` of the lattice rotation.
     pub cos: f64,
+    /// `sin θ` of the lattice rotation.
     pub sin: f64,
     /// Lattice offset, in cells.
     pub offset: (f64, f64),
@@ -39,6 +40,7 @@ pub struct Octave {
 /// A fractal sum of octaves, normalised to `[0, 1)`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct FractalNoise {
+    /// The octaves, coarse to fine when made by `FractalNoise::random`.
     pub octaves: Vec<Octave>,
 }
 

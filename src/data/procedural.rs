@@ -140,8 +140,11 @@ impl Photometric {
 /// One surface: its disparity plane, its outline in the left image and its texture.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Layer {
+    /// The surface's disparity plane over the left image.
     pub plane: Plane,
+    /// Its outline in the left image (`Shape::Everywhere` for the background).
     pub shape: Shape,
+    /// Its colour, a function of left-image coordinates.
     pub texture: Texture,
 }
 
@@ -216,10 +219,12 @@ impl SceneGenerator {
         })
     }
 
+    /// The parameters the scenes are drawn with.
     pub fn params(&self) -> &SceneParams {
         &self.params
     }
 
+    /// The texture photographs.
     pub fn photos(&self) -> &Photos {
         &self.photos
     }

@@ -53,7 +53,7 @@ fn linear_taps(n_src: usize, n_dst: usize, s: f64) -> Vec<(usize, usize, f32)> {
 }
 
 /// Bilinear resize by factors `(s_y, s_x)` to [`scaled_size`], with OpenCV `INTER_LINEAR`
-/// semantics (see [`linear_taps`]), in `f32`.
+/// semantics (see `linear_taps`), in `f32`.
 pub fn resize_bilinear(map: &Tensor<f32>, s_y: f64, s_x: f64) -> Tensor<f32> {
     let (c, h, w) = chw(map.shape(), "resize_bilinear");
     let (h2, w2) = scaled_size(h, w, s_y, s_x);

@@ -11,9 +11,13 @@ use crate::tensor::Tensor;
 /// value is finite and `|d| < 512`, spec §18.3 step 6).
 #[derive(Clone, Debug, PartialEq)]
 pub struct StereoSample {
+    /// The left view `[3, H, W]`, values in `[0, 255]`.
     pub left: Tensor<f32>,
+    /// The right view `[3, H, W]`, values in `[0, 255]`.
     pub right: Tensor<f32>,
+    /// The left view's ground-truth disparity `[H, W]`, in pixels.
     pub disparity: Tensor<f32>,
+    /// 1 where `disparity` holds a ground-truth value, 0 elsewhere, `[H, W]`.
     pub valid: Tensor<f32>,
 }
 
@@ -96,9 +100,13 @@ fn image_size(shape: &[usize]) -> Option<(usize, usize)> {
 /// `valid` `[B, 1, H, W]` (the layout of spec §2 and of the loss, §17).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Batch {
+    /// The left views `[B, 3, H, W]`, values in `[0, 255]`.
     pub left: Tensor<f32>,
+    /// The right views `[B, 3, H, W]`, values in `[0, 255]`.
     pub right: Tensor<f32>,
+    /// The ground-truth disparities `[B, 1, H, W]`, in pixels.
     pub disparity: Tensor<f32>,
+    /// The ground-truth validity `[B, 1, H, W]` (1 valid, 0 not).
     pub valid: Tensor<f32>,
     /// For sparse ground truth: the nearest-neighbour filled disparity and its validity (spec
     /// §18.6; a sample without any valid pixel has validity 0), `[B, 1, H, W]` each. `None` for

@@ -9,8 +9,11 @@ use std::f64::consts::{PI, TAU};
 /// rectified pair has exactly this form (inverse depth is affine in image coordinates).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Plane {
+    /// Disparity at `(0, 0)`, in pixels.
     pub a: f64,
+    /// Disparity change per pixel along `x` (below 1: a plane never occludes itself).
     pub b: f64,
+    /// Disparity change per pixel along `y`.
     pub c: f64,
 }
 
@@ -44,27 +47,42 @@ pub enum Shape {
     Everywhere,
     /// `(u/rx)² + (v/ry)² ≤ 1` in the frame rotated by `angle` about the centre.
     Ellipse {
+        /// Centre `(x, y)` in left-image pixels.
         centre: (f64, f64),
+        /// Semi-axis along the rotated `u` axis, in pixels.
         rx: f64,
+        /// Semi-axis along the rotated `v` axis, in pixels.
         ry: f64,
+        /// Rotation of the `(u, v)` frame from the image axes, in radians (drawn from `[0, π)`).
         angle: f64,
     },
     /// `|u| ≤ hx` and `|v| ≤ hy` in the rotated frame.
     Rectangle {
+        /// Centre `(x, y)` in left-image pixels.
         centre: (f64, f64),
+        /// Half-width along `u`, in pixels.
         hx: f64,
+        /// Half-height along `v`, in pixels.
         hy: f64,
+        /// Rotation of the `(u, v)` frame from the image axes, in radians.
         angle: f64,
     },
     /// `|u|/hx + |v|/hy ≤ 1` in the rotated frame (a rhombus).
     Diamond {
+        /// Centre `(x, y)` in left-image pixels.
         centre: (f64, f64),
+        /// Half-diagonal along `u`, in pixels.
         hx: f64,
+        /// Half-diagonal along `v`, in pixels.
         hy: f64,
+        /// Rotation of the `(u, v)` frame from the image axes, in radians.
         angle: f64,
     },
     /// A star-shaped polygon (vertices in angular order about a centre), even–odd rule.
-    Polygon { vertices: Vec<(f64, f64)> },
+    Polygon {
+        /// The vertices `(x, y)` in left-image pixels, in angular order about a centre.
+        vertices: Vec<(f64, f64)>,
+    },
 }
 
 impl Shape {

@@ -18,14 +18,18 @@ pub const BUNDLED_TEXTURE_DIR: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/asse
 /// One photograph, three planes of `h·w` values in `[0, 255]`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Photo {
+    /// Width in pixels (at least 2).
     pub width: usize,
+    /// Height in pixels (at least 2).
     pub height: usize,
+    /// Planar RGB, `3·height·width` values in `[0, 255]` (channel, then row, then column).
     pub data: Vec<f32>,
 }
 
 /// A set of texture photographs (possibly empty: scenes then use noise textures only).
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Photos {
+    /// The photographs, in file-name order when loaded from a folder.
     pub photos: Vec<Photo>,
 }
 
@@ -88,10 +92,12 @@ impl Photos {
         }
     }
 
+    /// The number of photographs.
     pub fn len(&self) -> usize {
         self.photos.len()
     }
 
+    /// Whether there are none (scenes then use noise textures only).
     pub fn is_empty(&self) -> bool {
         self.photos.is_empty()
     }
@@ -139,19 +145,30 @@ impl Default for TextureParams {
 pub enum Texture {
     /// `T = c0 + n(x, y)·(c1 − c0)` for a fractal noise `n ∈ [0, 1)`.
     Noise {
+        /// The fractal noise `n`.
         noise: FractalNoise,
+        /// The RGB colour at `n = 0`, each channel in `[0, 255)`.
         c0: [f64; 3],
+        /// The RGB colour approached as `n → 1`: `noise_contrast` of the way from `c0` to a second
+        /// random colour.
         c1: [f64; 3],
     },
     /// `T = offset + gain ⊙ P(u, v)` with `(u, v) = origin + zoom·R(θ)·(x, y)`, sampling the
     /// photograph `P` bilinearly with mirrored borders.
     Photo {
+        /// Index of the photograph in `Photos::photos`.
         index: usize,
+        /// The photograph coordinates `(u, v)` seen at left-image `(0, 0)`, in photograph pixels.
         origin: (f64, f64),
+        /// Photograph pixels per scene pixel.
         zoom: f64,
+        /// `cos θ` of the photograph's rotation.
         cos: f64,
+        /// `sin θ` of the photograph's rotation.
         sin: f64,
+        /// Per-channel gain, drawn from `photo_gain`.
         gain: [f64; 3],
+        /// Per-channel offset, grey levels in `[0, 255·(1 − gain)]`: values stay in `[0, 255]`.
         offset: [f64; 3],
     },
 }

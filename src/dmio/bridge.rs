@@ -18,7 +18,14 @@ pub enum Schedule {
     Linear,
     /// Algorithm 1: `v_s = σ(start/τ)`, `v_e = σ(end/τ)`, `o = σ((t·(end − start) + start)/τ)`,
     /// `β(t) = clip((v_e − o)/(v_e − v_s), 1e-9, 1)`. The default is (−3, 3, 1.1) (spec A10).
-    Sigmoid { start: f64, end: f64, tau: f64 },
+    Sigmoid {
+        /// `τ` times the sigmoid's argument at `t = 0` (default −3).
+        start: f64,
+        /// `τ` times the sigmoid's argument at `t = 1`, above `start` (default 3).
+        end: f64,
+        /// The temperature `τ`, positive (default 1.1).
+        tau: f64,
+    },
 }
 
 impl Default for Schedule {

@@ -57,29 +57,55 @@ pub struct Widths {
 pub struct Config {
     /// The preset this config started from (informative).
     pub preset: String,
+    /// DMIO's channel self-attention on the context branch (paper Eq. (5), spec §10.2; state_dict
+    /// prefix `context_att`); on in `dmio` and `tiny`.
     pub channel_attention: bool,
+    /// The optional GDFN feed-forward inside the channel attention (Table 1 "FFN", spec §10.2);
+    /// needs `channel_attention`; off in every preset.
     pub ffn: bool,
+    /// SMISH (paper Eq. (6)) on the context branch, after the channel attention when that is on
+    /// (spec §10.2); on in `dmio` and `tiny`.
     pub smish: bool,
+    /// The time encoder (spec §13) and the time conditioning of the motion encoder and the T-GRU
+    /// (§12.2, §12.6); on exactly when `update` is `UpdateRule::Bridge`.
     pub time_encoder: bool,
+    /// Agent attention on the motion feature (paper Eq. (15), spec §12.3;
+    /// `update_block.agent_att`); on in `dmio` and `tiny`.
     pub agent_attention: bool,
+    /// The "Hide-free" ablation (Table 1, spec §15.5): the hidden states are reset to their initial
+    /// tanh values before every iteration; off in every preset.
     pub hide_free: bool,
+    /// How the update operator's output becomes the next disparity: `Residual` in `igev` and
+    /// `tiny-igev`, `Bridge` in `dmio` and `tiny`.
     pub update: UpdateRule,
+    /// How a bridge state mixes the ground truth and `D0` (spec §16.3, A3); linear in every preset.
     pub bridge: BridgeForm,
+    /// The schedule `β(t)` of the bridge states and of the inference re-projection (spec §16);
+    /// sigmoid (−3, 3, τ = 1.1) in every preset.
     pub schedule: Schedule,
+    /// The disparity input of each training iteration under the bridge rule (spec A4): self-fed in
+    /// `igev`, teacher-forced in DMIO; the residual rule always feeds its previous prediction.
     pub training: TrainingMode,
     /// Spec §15.4's optional re-projection onto the bridge at inference.
     pub reproject: bool,
+    /// Update iterations `N` of a training forward: 22 (`igev`, `dmio`), 8 (`tiny`); a training run
+    /// stores its `--iters` here.
     pub train_iters: usize,
+    /// Default update iterations at inference: 32 (`igev`, `dmio`), 8 (`tiny`).
     pub infer_iters: usize,
     /// Maximum disparity at full resolution; `max_disp/4` levels at 1/4.
     pub max_disp: usize,
+    /// The channel widths of every module.
     pub widths: Widths,
 }
 
 /// A config that cannot be used: the field at fault and why.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ConfigError {
+    /// The dotted name of the field at fault as in the JSON form (e.g. `widths.heads`,
+    /// `schedule.kind`).
     pub field: String,
+    /// What is wrong with its value.
     pub problem: String,
 }
 

@@ -32,7 +32,9 @@ fn head_conv<T: Float>(init: &Init, cin: usize, cout: usize) -> Conv2d<T> {
 
 /// One output head of a level: an optional residual block, then a 3×3 conv (`outputs0X.i`).
 pub struct Head<T: Float> {
+    /// The residual block before the conv (`outputs0X.i.0`): at 1/4 and 1/8, `None` at 1/16.
     pub block: Option<ResidualBlock<T>>,
+    /// The 3×3 output conv with bias (`outputs0X.i.1`; `outputs16.i` where there is no block).
     pub conv: Conv2d<T>,
 }
 
@@ -69,7 +71,9 @@ impl<T: Float> Module<T> for Head<T> {
 /// `cnet` (spec §10.1): stem at full resolution, five residual stages, two heads per level
 /// (index 0 hidden, index 1 context).
 pub struct MultiBasicEncoder<T: Float> {
+    /// `conv1`: `Conv(3 → c0, 7×7, stride 1, pad 3)` at full resolution (spec §10.1).
     pub conv1: Conv2d<T>,
+    /// `norm1`: the BatchNorm after `conv1`, followed by ReLU.
     pub norm1: BatchNorm<T>,
     /// `layer1` … `layer5`, two blocks each.
     pub layers: Vec<[ResidualBlock<T>; 2]>,
@@ -167,9 +171,15 @@ pub struct Context<T: Float> {
 
 /// `cnet`, the optional `context_att.l` and `context_zqr_convs.l` (spec §10, §20.4, §20.6).
 pub struct ContextNetwork<T: Float> {
+    /// The multi-level residual encoder (spec §10.1; state_dict prefix `cnet`).
     pub cnet: MultiBasicEncoder<T>,
+    /// DMIO's channel attention of each level, 1/4 first (spec §10.2; prefix `context_att.l`);
+    /// `None` with `Config::channel_attention` off.
     pub context_att: Option<Vec<ContextAttention<T>>>,
+    /// Whether SMISH ends the context branch (`Config::smish`, paper Eq. (6)).
     pub smish: bool,
+    /// Per level `Conv(hidden → 3·hidden, 3×3)` whose output splits into the gate biases
+    /// `[c_z, c_r, c_q]` (prefix `context_zqr_convs.l`).
     pub context_zqr_convs: Vec<Conv2d<T>>,
 }
 

@@ -23,18 +23,32 @@ fn deconv3d<T: Float>(init: &Init, cin: usize, cout: usize, norm_act: bool) -> B
 
 /// IGEV `hourglass(in_channels = g)` (spec §8.2), widths `g, 2g, 4g, 6g`.
 pub struct Hourglass<T: Float> {
+    /// `conv1.0` (stride 2) and `conv1.1`: `g → 2g` channels, volume at `D/2 × h/2 × w/2`.
     pub conv1: [BasicConv3d<T>; 2],
+    /// `conv2.0` (stride 2) and `conv2.1`: `2g → 4g` channels, volume at 1/4 of `D`, `h`, `w`.
     pub conv2: [BasicConv3d<T>; 2],
+    /// `conv3.0` (stride 2) and `conv3.1`: `4g → 6g` channels, volume at 1/8 of `D`, `h`, `w`.
     pub conv3: [BasicConv3d<T>; 2],
+    /// `ConvT3d(6g → 4g, 4, stride 2, pad 1)` + BatchNorm + LeakyReLU, back to the `conv2` size.
     pub conv3_up: BasicConv3d<T>,
+    /// `ConvT3d(4g → 2g, 4, stride 2, pad 1)` + BatchNorm + LeakyReLU, back to the `conv1` size.
     pub conv2_up: BasicConv3d<T>,
+    /// `ConvT3d(2g → g, 4, stride 2, pad 1)` without norm or activation, back to the input size:
+    /// its output is `C_G`.
     pub conv1_up: BasicConv3d<T>,
+    /// `agg_0.0` (1×1×1, `8g → 4g`), `agg_0.1`, `agg_0.2` (3×3×3) on `cat[conv3_up, conv2]`.
     pub agg_0: [BasicConv3d<T>; 3],
+    /// `agg_1.0` (1×1×1, `4g → 2g`), `agg_1.1`, `agg_1.2` (3×3×3) on `cat[conv2_up, conv1]`.
     pub agg_1: [BasicConv3d<T>; 3],
+    /// Excitation of the `conv1` volume by the left `x8′` (spec §3.5).
     pub feature_att_8: FeatureAtt<T>,
+    /// Excitation of the `conv2` volume by the left `x16′`.
     pub feature_att_16: FeatureAtt<T>,
+    /// Excitation of the `conv3` volume by the left `x32`.
     pub feature_att_32: FeatureAtt<T>,
+    /// Excitation of the `agg_0` volume by the left `x16′`.
     pub feature_att_up_16: FeatureAtt<T>,
+    /// Excitation of the `agg_1` volume by the left `x8′`.
     pub feature_att_up_8: FeatureAtt<T>,
 }
 
@@ -135,11 +149,18 @@ pub struct Volumes<T: Float> {
 /// `corr_stem`, `corr_feature_att`, `cost_agg` and `classifier` (spec §8), in the model's root
 /// scope.
 pub struct CostAggregation<T: Float> {
+    /// `Conv3d(g → g, 3×3×3)` + BatchNorm + LeakyReLU on the correlation volume (spec §8.1;
+    /// `corr_stem`).
     pub corr_stem: BasicConv3d<T>,
+    /// Excitation of the `corr_stem` output by the left `F4` (spec §8.1; `corr_feature_att`).
     pub corr_feature_att: FeatureAtt<T>,
+    /// The hourglass turning the excited volume into `C_G` (spec §8.2; prefix `cost_agg`).
     pub cost_agg: Hourglass<T>,
+    /// `Conv3d(g → 1, 3×3×3, no bias)` on `C_G`: the logits of the soft-argmin (spec §8.3).
     pub classifier: Conv3d<T>,
+    /// Correlation groups `G` (8 in every preset).
     pub groups: usize,
+    /// Disparity levels `D = max_disp/4` at 1/4 resolution.
     pub levels: usize,
 }
 

@@ -14,10 +14,18 @@ pub type FeatureList<T> = [Var<T>; 4];
 
 /// IGEV `Feature`: the MobileNetV2 trunk and the InstanceNorm decoder to 1/4 (spec §5).
 pub struct FeatureNetwork<T: Float> {
+    /// The MobileNetV2 trunk giving `[x2, x4, x8, x16, x32]` (spec §5.1; `feature.conv_stem`,
+    /// `feature.bn1`, `feature.block0` … `feature.block4`).
     pub trunk: MobileNetV2<T>,
+    /// `Conv2x_IN(c32 → c16)`: `x32` up to 1/16, merged with the trunk's `x16` into `x16′`
+    /// (`2·c16` channels).
     pub deconv32_16: Conv2xIn<T>,
+    /// `Conv2x_IN(2·c16 → c8)`: `x16′` up to 1/8, merged with the trunk's `x8` into `x8′`
+    /// (`2·c8` channels).
     pub deconv16_8: Conv2xIn<T>,
+    /// `Conv2x_IN(2·c8 → c4)`: `x8′` up to 1/4, merged with the trunk's `x4` (`2·c4` channels).
     pub deconv8_4: Conv2xIn<T>,
+    /// `BasicConv_IN(2·c4 → 2·c4, 3×3)` after `deconv8_4`, giving `x4′`.
     pub conv4: BasicConvIn<T>,
 }
 
@@ -74,7 +82,9 @@ impl<T: Float> Module<T> for FeatureNetwork<T> {
 /// A stem stage (`stem_2`, `stem_4`, and `spx_4` has the same form, spec §6, §9):
 /// `BasicConv_IN(in → out, 3×3, stride s)` → `Conv(out → out, 3×3, no bias)` → InstanceNorm → ReLU.
 pub struct Stem<T: Float> {
+    /// `BasicConv_IN(in → out, 3×3, stride s, pad 1)` (`<scope>.0`).
     pub first: BasicConvIn<T>,
+    /// `Conv(out → out, 3×3, pad 1, no bias)` (`<scope>.1`), followed by InstanceNorm and ReLU.
     pub second: Conv2d<T>,
 }
 
@@ -108,7 +118,9 @@ impl<T: Float> Module<T> for Stem<T> {
 /// The matching descriptor (spec §6): `desc(conv(F4))`, `conv` = BasicConv_IN 3×3, `desc` = 1×1
 /// with bias; names `conv.conv.weight`, `desc.weight`, `desc.bias` in the model's root scope.
 pub struct Descriptor<T: Float> {
+    /// `BasicConv_IN(C → C, 3×3, pad 1)` (state_dict prefix `conv`).
     pub conv: BasicConvIn<T>,
+    /// `Conv(C → C, 1×1, with bias)` (prefix `desc`).
     pub desc: Conv2d<T>,
 }
 

@@ -16,9 +16,13 @@ pub const LAMBDA_SSIM: f64 = 0.5;
 
 /// The three terms and their weighted sum.
 pub struct LossTerms<T: Float> {
+    /// `L_init`, Eq. (17): smooth L1 of `d0_full` over the valid pixels (a scalar).
     pub init: Var<T>,
+    /// `L_pixel`, Eq. (18): the `γ'`-weighted sum of every prediction's masked L1.
     pub sequence: Var<T>,
+    /// `L_diff`: `1 − SSIM` of the last prediction against the (filled) ground truth (spec §17.4).
     pub ssim: Var<T>,
+    /// `λ1·L_init + L_pixel + λ2·L_diff`, Eq. (19).
     pub total: Var<T>,
 }
 

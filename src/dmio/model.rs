@@ -17,18 +17,40 @@ use crate::tensor::{lit, Float, Tensor};
 
 /// The DMIO (or, with the `igev` preset, IGEV-Stereo) network.
 pub struct Dmio<T: Float> {
+    /// The configuration the network was built from (saved in every checkpoint's metadata).
     pub config: Config,
+    /// The MobileNetV2 feature network with its decoder, shared by both views (spec §5; state_dict
+    /// prefix `feature`).
     pub feature: FeatureNetwork<T>,
+    /// The stem to 1/2 resolution on the normalised image, giving `stem_2x` (spec §6; prefix
+    /// `stem_2`).
     pub stem_2: Stem<T>,
+    /// The stem from `stem_2x` to 1/4 resolution, giving `stem_4x` (spec §6; prefix `stem_4`).
     pub stem_4: Stem<T>,
+    /// The matching descriptor `desc(conv(F4))` of both views (spec §6; prefixes `conv`, `desc`).
     pub descriptor: Descriptor<T>,
+    /// Group-wise correlation, 3-D aggregation and soft-argmin to `D0` (spec §7–§8; prefixes
+    /// `corr_stem`, `corr_feature_att`, `cost_agg`, `classifier`).
     pub aggregation: CostAggregation<T>,
+    /// First stage of the `D0` upsampling: the left `F4` to `spx4` channels at 1/4 (spec §9; prefix
+    /// `spx_4`).
     pub spx_4: Stem<T>,
+    /// `Conv2x_IN(spx4 → stem_2)`: the `spx_4` output up to 1/2, merged with the left `stem_2x`
+    /// (spec §9; prefix `spx_2`).
     pub spx_2: Conv2xIn<T>,
+    /// `ConvT(2·stem_2 → 9, 4×4, stride 2)`: the superpixel-weight logits `[B, 9, H, W]` of the
+    /// `D0` upsampling (spec §9; prefix `spx`).
     pub spx: Conv2d<T>,
+    /// `Conv2x(mask → stem_2)` with BatchNorm: an iteration's mask feature up to 1/2, merged with
+    /// the left `stem_2x` (spec §14.1; prefix `spx_2_gru`).
     pub spx_2_gru: Conv2x<T>,
+    /// `ConvT(2·stem_2 → 9, 4×4, stride 2)`: the superpixel-weight logits `[B, 9, H, W]` of each
+    /// iteration's upsampling (spec §14.1; prefix `spx_gru`).
     pub spx_gru: Conv2d<T>,
+    /// The context network on the left image: initial hidden states and GRU gate biases (spec §10;
+    /// prefixes `cnet`, `context_att`, `context_zqr_convs`).
     pub context: ContextNetwork<T>,
+    /// The update operator, run once per iteration (spec §12–§13; prefix `update_block`).
     pub update_block: UpdateBlock<T>,
 }
 
@@ -42,19 +64,25 @@ fn spx_logits<T: Float>(init: &Init, cin: usize) -> Conv2d<T> {
 pub struct Encoded<T: Float> {
     /// Left features `[x4′, x8′, x16′, x32]` (x4′ before the stem concat).
     pub features: FeatureList<T>,
+    /// The left `stem_2x` `[B, stem[0], H/2, W/2]`, the guide of every upsampling (spec §6, §14.1).
     pub stem_2x: Var<T>,
+    /// The left `stem_4x` `[B, stem[1], h, w]`, concatenated into `F4` (spec §6).
     pub stem_4x: Var<T>,
     /// Matching descriptors `f_l`, `f_r`.
     pub descriptors: [Var<T>; 2],
+    /// The group-wise correlation volume, `C_G` and `D0` (spec §7–§8).
     pub volumes: Volumes<T>,
     /// The softmax superpixel weights of the `D0` upsampling (training only).
     pub spx: Option<Var<T>>,
+    /// The left image's initial hidden states, contexts and gate biases (spec §10).
     pub context: Context<T>,
+    /// The combined geometry encoding volume that every iteration looks up (spec §11).
     pub geometry: GeometryVolume<T>,
 }
 
 /// The training forward's outputs (spec §15.3).
 pub struct TrainOutput<T: Float> {
+    /// Everything computed before the iterations; `D0` is `encoded.volumes.d0`.
     pub encoded: Encoded<T>,
     /// `4·D0` upsampled to full resolution, for `L_init`.
     pub d0_full: Var<T>,
@@ -62,6 +90,8 @@ pub struct TrainOutput<T: Float> {
     pub lookup0: Var<T>,
     /// Every iteration's prediction at 1/4 (`d_{k+1}`) and upsampled to full resolution.
     pub disp: Vec<Var<T>>,
+    /// `disp[k]` upsampled, `[B, 1, H, W]` in full-resolution pixels: the inputs of `L_pixel` and
+    /// `L_diff`.
     pub disp_full: Vec<Var<T>>,
 }
 
@@ -354,10 +384,16 @@ pub enum Stage<'a, T: Float> {
     /// Update iteration `k` (0-based) is done: its geometry lookup, its 1/4-resolution prediction
     /// `disp` and the mask feature with the left `stem_2x` that would upsample it.
     Iteration {
+        /// The iteration's index, 0-based.
         k: usize,
+        /// Its geometry lookup `[B, 2·9·(G + 1), h, w]` (162 channels for `G = 8`).
         lookup: &'a Var<T>,
+        /// Its prediction `[B, 1, h, w]` in 1/4-pixel units (`D0 + v`, or `δ + Δ` with the residual
+        /// rule).
         disp: &'a Tensor<T>,
+        /// Its mask feature `[B, mask, h, w]` from `mask_feat_4`.
         mask: &'a Var<T>,
+        /// The left `stem_2x` `[B, stem[0], H/2, W/2]`, the upsampler's guide.
         stem_2x: &'a Var<T>,
     },
 }

@@ -20,10 +20,16 @@ fn conv<T: Float>(init: &Init, cin: usize, cout: usize, k: usize) -> Conv2d<T> {
 /// `a = ReLU(convc2(ReLU(convc1(G))))`, `b = ReLU(convd2(ReLU(convd1(δ))))`, with `t_e` projected
 /// and added to both, `x = cat[ReLU(conv(cat[a, b])), δ]`.
 pub struct MotionEncoder<T: Float> {
+    /// `Conv(lookup → motion, 1×1)` on the geometry feature `G` (`convc1`).
     pub convc1: Conv2d<T>,
+    /// `Conv(motion → motion, 3×3)`, the second conv of the geometry branch (`convc2`).
     pub convc2: Conv2d<T>,
+    /// `Conv(1 → motion, 7×7, pad 3)` on the disparity `δ` (`convd1`).
     pub convd1: Conv2d<T>,
+    /// `Conv(motion → motion, 3×3)`, the second conv of the disparity branch (`convd2`).
     pub convd2: Conv2d<T>,
+    /// The fusion `Conv(2·motion → hidden − 1, 3×3)` on `cat[a, b]`; `δ` is appended as the last
+    /// channel (`conv`).
     pub conv: Conv2d<T>,
     /// `time_proj_c`, `time_proj_d`: `Linear(hidden → motion)`, zero-initialised (spec §18.5).
     pub time_proj: Option<(Linear<T>, Linear<T>)>,
@@ -104,13 +110,26 @@ pub struct UpdateOutput<T: Float> {
 
 /// IGEV `BasicMultiUpdateBlock` with DMIO's additions (spec §12.5–12.7, §13).
 pub struct UpdateBlock<T: Float> {
+    /// The motion encoder giving `x_k`, Eq. (14) (state_dict prefix `update_block.encoder`).
     pub encoder: MotionEncoder<T>,
+    /// The 1/4 ConvGRU, the T-GRU of Eq. (16) when given `t_e`; input `[x_k, interp(h08)]`
+    /// (`update_block.gru04`).
     pub gru04: ConvGru<T>,
+    /// The 1/8 ConvGRU; input `[pool2x(h04), interp(h16)]` (`update_block.gru08`).
     pub gru08: ConvGru<T>,
+    /// The 1/16 ConvGRU; input `pool2x(h08)` (`update_block.gru16`).
     pub gru16: ConvGru<T>,
+    /// `disp_head.conv1` (`hidden → head`, 3×3), ReLU, `disp_head.conv2` (`head → 1`, 3×3): `Δ` or
+    /// `v` from `h04` (spec §12.7).
     pub disp_head: (Conv2d<T>, Conv2d<T>),
+    /// `Conv(hidden → mask, 3×3)`, then ReLU: the upsampler's mask feature
+    /// (`update_block.mask_feat_4.0`).
     pub mask_feat_4: Conv2d<T>,
+    /// The time encoder `t ↦ t_e [B, hidden]` (spec §13; `update_block.time_encoder`); `None`
+    /// without `Config::time_encoder`.
     pub time_encoder: Option<TimeEncoder<T>>,
+    /// Agent attention on the motion feature, Eq. (15) (spec §12.3; `update_block.agent_att`);
+    /// `None` without `Config::agent_attention`.
     pub agent_att: Option<AgentAttention<T>>,
 }
 

@@ -20,8 +20,11 @@ use std::path::Path;
 /// How one reference tensor compares with ours.
 #[derive(Clone, Debug, PartialEq)]
 pub struct TensorDiff {
+    /// The intermediate's name (as in `super::trace`).
     pub name: String,
+    /// Its shape (the same in both).
     pub shape: Vec<usize>,
+    /// The largest absolute difference (infinite where either value is NaN).
     pub max_abs: f64,
     /// `max_abs` over the reference tensor's largest magnitude.
     pub max_rel: f64,
@@ -31,9 +34,13 @@ pub struct TensorDiff {
 
 /// A reference file's contents, read and checked.
 pub struct Reference {
+    /// The network config from the metadata `config`, validated.
     pub config: Config,
+    /// Update iterations from the metadata `iters` (1 to 32).
     pub iters: usize,
+    /// `input.left`: the left image `[B, 3, H, W]` in `[0, 255]`, `H, W ≥ 32`.
     pub left: Tensor<f32>,
+    /// `input.right`: the right image, the shape of `left`.
     pub right: Tensor<f32>,
     /// `model.*` tensors with the prefix removed (empty if the file has none).
     pub weights: BTreeMap<String, Tensor<f32>>,

@@ -78,6 +78,7 @@ impl Counts {
 /// EPE (pixels) and the outlier rates (percent) over a valid set.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Metrics {
+    /// End-point error: the mean absolute disparity error, in pixels.
     pub epe: f64,
     /// bad-1, bad-2, bad-3 in percent.
     pub bad: [f64; 3],

@@ -28,6 +28,7 @@ pub enum Aggregation {
 }
 
 impl Aggregation {
+    /// The name printed for this aggregation: `pooled` or `per_image`.
     pub fn name(self) -> &'static str {
         match self {
             Self::Pooled => "pooled",
@@ -39,8 +40,11 @@ impl Aggregation {
 /// The valid rule and aggregations of one benchmark (or of a single pair: `dataset = None`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Protocol {
+    /// The benchmark, or `None` for a single pair.
     pub dataset: Option<Dataset>,
+    /// How the EPE is aggregated over images.
     pub epe: Aggregation,
+    /// How the outlier rates (bad-τ, D1) are aggregated over images.
     pub outliers: Aggregation,
 }
 

@@ -21,10 +21,15 @@ use std::str::FromStr;
 /// A benchmark with a known folder layout.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Dataset {
+    /// Middlebury MiddEval3 (`middlebury`): splits `trainingF`, `trainingH`, `trainingQ`.
     Middlebury,
+    /// ETH3D two-view (`eth3d`): split `training`.
     Eth3d,
+    /// KITTI 2012 (`kitti2012`): split `training`, GT `disp_occ`.
     Kitti2012,
+    /// KITTI 2015 (`kitti2015`): split `training`, GT `disp_occ_0`.
     Kitti2015,
+    /// SceneFlow, the merged tree (`sceneflow`): splits `TEST`, `TRAIN`.
     SceneFlow,
 }
 
@@ -99,9 +104,13 @@ impl fmt::Display for Dataset {
 pub struct Sample {
     /// A short name unique within the split (the scene, or the path below the split folder).
     pub name: String,
+    /// The left image.
     pub left: PathBuf,
+    /// The right image, the same size as the left.
     pub right: PathBuf,
+    /// The ground-truth disparity map of the left image.
     pub gt: PathBuf,
+    /// The format `gt` is stored in.
     pub gt_format: GtFormat,
     /// The non-occlusion mask (255 = non-occluded), for Middlebury and ETH3D.
     pub mask: Option<PathBuf>,

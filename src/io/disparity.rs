@@ -19,8 +19,11 @@ use std::str::FromStr;
 /// A ground-truth file format.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum GtFormat {
+    /// Float PFM: the value is the disparity; NaN and ±inf are invalid.
     Pfm,
+    /// 8-bit gray PNG: the value is the disparity; 0 is invalid.
     Png8,
+    /// 16-bit gray PNG (KITTI): the disparity is value / 256; 0 is invalid.
     Kitti16,
 }
 
@@ -72,7 +75,9 @@ impl fmt::Display for GtFormat {
 /// disparity of an invalid pixel is whatever the file holds, or 0).
 #[derive(Clone, Debug)]
 pub struct GroundTruth {
+    /// The disparity `[1, 1, H, W]`, in pixels.
     pub disp: Tensor<f32>,
+    /// The validity `[1, 1, H, W]`: 1 where the disparity is valid, 0 elsewhere.
     pub valid: Tensor<f32>,
 }
 

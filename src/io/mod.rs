@@ -22,7 +22,9 @@ use std::path::{Path, PathBuf};
 /// A problem with a file: which file, and what is wrong with it.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct IoError {
+    /// The file the problem is about.
     pub path: PathBuf,
+    /// What is wrong with it.
     pub problem: String,
 }
 

@@ -23,13 +23,25 @@ const BIAS_STD: f64 = 0.02;
 /// `dwc.weight [C, 1, 3, 3]`, `dwc.bias [C]`, `proj.weight [C, C]`, `proj.bias [C]`
 /// (zero-initialised, spec §18.5, so the block starts out as the identity).
 pub struct AgentAttention<T: Float> {
+    /// The pre-LayerNorm over channels (state_dict prefix `norm`).
     pub norm: ChannelLayerNorm<T>,
+    /// The query projection `C → C` (state_dict prefix `q`).
     pub q: Linear<T>,
+    /// The joint key and value projection `C → 2C`: k = rows `0..C`, v = rows `C..2C` (state_dict
+    /// prefix `kv`).
     pub kv: Linear<T>,
+    /// The agent → pixel position bias `[heads, P², P, P]`, resized bilinearly to the map and added
+    /// to the agent attention logits (state_dict name `an_bias`).
     pub an_bias: Param<T>,
+    /// The pixel → agent position bias `[heads, P², P, P]`, resized bilinearly to the map and added
+    /// to the query attention logits (state_dict name `na_bias`).
     pub na_bias: Param<T>,
+    /// The depthwise 3×3 convolution of `v`, added to the attention output (state_dict prefix
+    /// `dwc`).
     pub dwc: Conv2d<T>,
+    /// The output projection `C → C`, zero-initialised (state_dict prefix `proj`).
     pub proj: Linear<T>,
+    /// Number of attention heads; each has `C/heads` channels.
     pub heads: usize,
     /// The side `P` of the agent grid (`P²` agents; 7 in the model).
     pub pool: usize,

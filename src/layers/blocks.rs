@@ -38,9 +38,13 @@ fn out_channels<T: Float, const N: usize>(conv: &Conv<T, N>) -> usize {
 /// over `N` = 2 or 3 spatial axes. The BatchNorm (`bn.*`) exists even when `use_bn` is false, as
 /// in IGEV, so that the state_dict names match; it is then never applied.
 pub struct BasicConv<T: Float, const N: usize> {
+    /// The convolution, without bias (state_dict prefix `conv`).
     pub conv: Conv<T, N>,
+    /// The BatchNorm over the output channels (state_dict prefix `bn`); applied only if `use_bn`.
     pub bn: BatchNorm<T>,
+    /// Whether the BatchNorm is applied (IGEV's `bn`).
     pub use_bn: bool,
+    /// Whether the LeakyReLU(0.01) is applied (IGEV's `relu`).
     pub relu: bool,
 }
 
@@ -91,8 +95,11 @@ impl<T: Float, const N: usize> Module<T> for BasicConv<T, N> {
 /// IGEV `BasicConv_IN` in 2-D (spec §3.2): `conv (no bias) → [InstanceNorm if norm] →
 /// [LeakyReLU(0.01) if relu]`; InstanceNorm has no parameters, so `conv.weight` is the only one.
 pub struct BasicConvIn<T: Float> {
+    /// The 2-D convolution, without bias (state_dict prefix `conv`).
     pub conv: Conv2d<T>,
+    /// Whether the InstanceNorm (no affine parameters) is applied (IGEV's `IN`).
     pub use_in: bool,
+    /// Whether the LeakyReLU(0.01) is applied (IGEV's `relu`).
     pub relu: bool,
 }
 
@@ -156,12 +163,15 @@ fn merge_with_skip<T: Float>(x: &Var<T>, skip: &Var<T>) -> Var<T> {
 /// `conv2(cat[conv1(x), skip])`, both `BasicConv` with BatchNorm and LeakyReLU; the output has
 /// `2·out` channels. (IGEV's `is_3d` variant is never used by the network and is not offered.)
 pub struct Conv2x<T: Float> {
+    /// The stride-2 `in → out` conv, transposed 4x4 (upsampling) or 3x3 (downsampling), applied to
+    /// `x` (state_dict prefix `conv1`).
     pub conv1: BasicConv2d<T>,
+    /// The 3x3 `2·out → 2·out` conv over `cat[conv1(x), skip]` (state_dict prefix `conv2`).
     pub conv2: BasicConv2d<T>,
 }
 
 impl<T: Float> Conv2x<T> {
-    /// `Conv2x(in, out, deconv)`: `conv1` = `in → out` (see [`conv2x_first`]), `conv2` =
+    /// `Conv2x(in, out, deconv)`: `conv1` = `in → out` (see `conv2x_first`), `conv2` =
     /// 3x3 `2·out → 2·out`.
     pub fn new(init: &Init, cin: usize, cout: usize, deconv: bool) -> Self {
         Self {
@@ -189,7 +199,10 @@ impl<T: Float> Module<T> for Conv2x<T> {
 
 /// IGEV `Conv2x_IN`: [`Conv2x`] with `BasicConv_IN` (InstanceNorm, no norm parameters).
 pub struct Conv2xIn<T: Float> {
+    /// The stride-2 `in → out` conv, transposed 4x4 (upsampling) or 3x3 (downsampling), applied to
+    /// `x` (state_dict prefix `conv1`).
     pub conv1: BasicConvIn<T>,
+    /// The 3x3 `2·out → 2·out` conv over `cat[conv1(x), skip]` (state_dict prefix `conv2`).
     pub conv2: BasicConvIn<T>,
 }
 
@@ -251,7 +264,9 @@ impl BlockInit {
 
 /// One norm of a RAFT-Stereo block.
 pub enum BlockNorm<T: Float> {
+    /// `nn.BatchNorm2d` over the block's channels.
     Batch(BatchNorm<T>),
+    /// No normalisation: the identity, no parameters.
     None,
 }
 
@@ -295,7 +310,9 @@ impl<T: Float> Module<T> for BlockNorm<T> {
 /// `downsample.1` = the block's last norm, which PyTorch registers twice (as `norm3` in a
 /// residual block, `norm4` in a bottleneck block), so its tensors are listed under both names.
 pub struct Shortcut<T: Float> {
+    /// The 1x1 `in → out` conv of stride s, with bias (state_dict prefix `downsample.0`).
     pub conv: Conv2d<T>,
+    /// The block's last norm, listed under its own name (`norm3` / `norm4`) and as `downsample.1`.
     pub norm: BlockNorm<T>,
     alias_names: [String; 4],
 }
@@ -331,10 +348,16 @@ impl<T: Float> Shortcut<T> {
 /// conv2 3x3, both with bias; the shortcut is the identity when `s = 1` and `in = out`, else
 /// [`Shortcut`] with `norm3`.
 pub struct ResidualBlock<T: Float> {
+    /// The first 3x3 conv `in → out`, stride s, with bias (state_dict prefix `conv1`).
     pub conv1: Conv2d<T>,
+    /// The second 3x3 conv `out → out`, stride 1, with bias (state_dict prefix `conv2`).
     pub conv2: Conv2d<T>,
+    /// The norm after `conv1` (state_dict prefix `norm1`).
     pub norm1: BlockNorm<T>,
+    /// The norm after `conv2` (state_dict prefix `norm2`).
     pub norm2: BlockNorm<T>,
+    /// The projection shortcut (with `norm3`), present iff `s ≠ 1` or `in ≠ out`; `None` means the
+    /// identity.
     pub downsample: Option<Shortcut<T>>,
 }
 
@@ -404,12 +427,20 @@ impl<T: Float> Module<T> for ResidualBlock<T> {
 /// `s ≠ 1` or `in ≠ out` (RAFT-Stereo tests only `s ≠ 1`; its stride-1 blocks all have
 /// `in = out`, where both rules agree), else the identity.
 pub struct BottleneckBlock<T: Float> {
+    /// The 1x1 conv `in → out/4`, with bias (state_dict prefix `conv1`).
     pub conv1: Conv2d<T>,
+    /// The 3x3 conv `out/4 → out/4`, stride s, with bias (state_dict prefix `conv2`).
     pub conv2: Conv2d<T>,
+    /// The 1x1 conv `out/4 → out`, with bias (state_dict prefix `conv3`).
     pub conv3: Conv2d<T>,
+    /// The norm after `conv1`, over `out/4` channels (state_dict prefix `norm1`).
     pub norm1: BlockNorm<T>,
+    /// The norm after `conv2`, over `out/4` channels (state_dict prefix `norm2`).
     pub norm2: BlockNorm<T>,
+    /// The norm after `conv3`, over `out` channels (state_dict prefix `norm3`).
     pub norm3: BlockNorm<T>,
+    /// The projection shortcut (with `norm4`), present iff `s ≠ 1` or `in ≠ out`; `None` means the
+    /// identity.
     pub downsample: Option<Shortcut<T>>,
 }
 
@@ -495,7 +526,11 @@ impl<T: Float> Module<T> for BottleneckBlock<T> {
 /// in scope `s`, its names are `s.feat_att.0.conv.weight`, `s.feat_att.0.bn.*`,
 /// `s.feat_att.1.{weight,bias}`.
 pub struct FeatureAtt<T: Float> {
+    /// The BasicConv 1x1 `Cf → Cf/2` with BatchNorm2d and LeakyReLU (state_dict prefix
+    /// `feat_att.0`).
     pub reduce: BasicConv2d<T>,
+    /// The 1x1 conv `Cf/2 → Cv` with bias, giving the excitation logits `a` (state_dict prefix
+    /// `feat_att.1`).
     pub expand: Conv2d<T>,
 }
 

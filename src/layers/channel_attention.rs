@@ -32,11 +32,20 @@ pub fn l2_normalize_last<T: Float>(x: &Var<T>) -> Var<T> {
 /// [3C, C, 1, 1]`, `attn.qkv_dwconv.weight [3C, 1, 3, 3]`, `attn.project_out.weight [C, C, 1, 1]`
 /// (zero-initialised, spec §18.5, so the block starts out as the identity).
 pub struct ChannelAttention<T: Float> {
+    /// The pre-LayerNorm over channels, with bias (state_dict prefix `norm1.body`).
     pub norm1: ChannelLayerNorm<T>,
+    /// The per-head scale `τ_h` of the attention logits, `[heads, 1, 1]`, init 1 (state_dict name
+    /// `attn.temperature`).
     pub temperature: Param<T>,
+    /// The 1×1 conv `C → 3C` giving Q, K, V, without bias (state_dict prefix `attn.qkv`).
     pub qkv: Conv2d<T>,
+    /// The depthwise 3×3 conv over the `3C` channels of `qkv`, without bias (state_dict prefix
+    /// `attn.qkv_dwconv`).
     pub qkv_dwconv: Conv2d<T>,
+    /// The output projection `W_p`, 1×1 `C → C`, without bias, zero-initialised (state_dict prefix
+    /// `attn.project_out`).
     pub project_out: Conv2d<T>,
+    /// Number of attention heads; each has `C/heads` channels.
     pub heads: usize,
 }
 
@@ -126,11 +135,20 @@ impl Gate {
 /// [2·hidden, C, 1, 1]`, `ffn.dwconv.weight [2·hidden, 1, 3, 3]`, `ffn.project_out.weight
 /// [C, hidden, 1, 1]`, all without bias; `hidden = int(C · 2.66)`.
 pub struct Gdfn<T: Float> {
+    /// The pre-LayerNorm over channels, with bias (state_dict prefix `norm2.body`).
     pub norm2: ChannelLayerNorm<T>,
+    /// The 1×1 conv `C → 2·hidden` giving `[U1; U2]`, without bias (state_dict prefix
+    /// `ffn.project_in`).
     pub project_in: Conv2d<T>,
+    /// The depthwise 3×3 conv over the `2·hidden` channels, without bias (state_dict prefix
+    /// `ffn.dwconv`).
     pub dwconv: Conv2d<T>,
+    /// The 1×1 conv `hidden → C` after the gating, without bias (state_dict prefix
+    /// `ffn.project_out`).
     pub project_out: Conv2d<T>,
+    /// The gate `φ` applied to `U1`.
     pub gate: Gate,
+    /// The width of each half `U1`, `U2`: `int(C · 2.66)`.
     pub hidden: usize,
 }
 
@@ -183,7 +201,10 @@ impl<T: Float> Module<T> for Gdfn<T> {
 /// `smish(FFN(CA(c)))`, the FFN optional (off in the full model). The caller applies the ReLU
 /// of the context head before it (A31).
 pub struct ContextAttention<T: Float> {
+    /// The channel self-attention block (its parameters are `norm1.*` and `attn.*` in the scope).
     pub ca: ChannelAttention<T>,
+    /// The SMISH-gated feed-forward network (`norm2.*`, `ffn.*` in the scope), if enabled; `None`
+    /// in the full model.
     pub ffn: Option<Gdfn<T>>,
 }
 

@@ -12,7 +12,10 @@ pub enum WeightInit {
     /// PyTorch's default: uniform in `±1/√fan_in` (kaiming-uniform with `a = √5`).
     TorchDefault,
     /// Normal with a given standard deviation (timm's MobileNet, IGEV's context encoder).
-    Normal { std: f64 },
+    Normal {
+        /// Standard deviation of the weights (mean 0), e.g. from `blocks::fan_out_normal`.
+        std: f64,
+    },
     /// All zeros (the DMIO additions that start out as identities).
     Zeros,
 }
@@ -20,9 +23,14 @@ pub enum WeightInit {
 /// A convolution over `N` spatial axes: `weight [Cout, Cin/groups, k…]` (transposed:
 /// `[Cin, Cout/groups, k…]`), `bias [Cout]`.
 pub struct Conv<T: Float, const N: usize> {
+    /// The kernel, `[Cout, Cin/groups, k…]` (transposed: `[Cin, Cout/groups, k…]`); state_dict name
+    /// `weight`.
     pub weight: Param<T>,
+    /// The per-output-channel bias `[Cout]` (state_dict name `bias`); `None` for `bias=False`.
     pub bias: Option<Param<T>>,
+    /// Stride, padding, dilation, output padding and groups, fixed at construction.
     pub args: ConvArgs<N>,
+    /// True for a transposed convolution (`nn.ConvTranspose2d`/`3d`).
     pub transposed: bool,
 }
 
@@ -160,7 +168,9 @@ impl<T: Float, const N: usize> Module<T> for Conv<T, N> {
 
 /// `nn.Linear`: `weight [out, in]`, `bias [out]`, applied to the last axis.
 pub struct Linear<T: Float> {
+    /// The matrix `[out, in]` (state_dict name `weight`).
     pub weight: Param<T>,
+    /// The bias `[out]` (state_dict name `bias`); always present in the built modules.
     pub bias: Option<Param<T>>,
 }
 

@@ -14,8 +14,11 @@ use crate::tensor::Float;
 /// `hidden + input` channels to `hidden` channels, `convz`, `convr` and `convq`, each with
 /// weight `[hidden, hidden + input, 3, 3]`.
 pub struct ConvGru<T: Float> {
+    /// The update-gate conv `Conv_z` (state_dict prefix `convz`).
     pub convz: Conv2d<T>,
+    /// The reset-gate conv `Conv_r` (state_dict prefix `convr`).
     pub convr: Conv2d<T>,
+    /// The candidate-state conv `Conv_q` over `cat[r ⊙ h, x]` (state_dict prefix `convq`).
     pub convq: Conv2d<T>,
     hidden: usize,
     input: usize,
@@ -25,8 +28,11 @@ pub struct ConvGru<T: Float> {
 /// (from the context network's gate-bias convs, spec §10).
 #[derive(Clone, Copy)]
 pub struct GateBiases<'a, T: Float> {
+    /// The bias `c_z` added to the update gate's pre-activation.
     pub cz: &'a Var<T>,
+    /// The bias `c_r` added to the reset gate's pre-activation.
     pub cr: &'a Var<T>,
+    /// The bias `c_q` added to the candidate state's pre-activation.
     pub cq: &'a Var<T>,
 }
 

@@ -18,6 +18,7 @@ pub const SSIM_SIGMA: f64 = 1.5;
 /// SSIM's stabilisers `C1 = (0.01·L)²`, `C2 = (0.03·L)²` for a data range `L = 1`: the maps are
 /// divided by the caller's data range first (spec §17.4: 192 disparity pixels).
 pub const SSIM_C1: f64 = 0.01 * 0.01;
+/// SSIM's `C2 = (0.03·L)²` for a data range `L = 1` (see [`SSIM_C1`]).
 pub const SSIM_C2: f64 = 0.03 * 0.03;
 
 /// `(Σ mask ⊙ per_pixel) / max(Σ mask, 1)`.

@@ -92,10 +92,15 @@ fn timm_conv<T: Float>(
 /// timm `DepthwiseSeparableConv` (spec §5.1, "DS"): `bn2(conv_pw(ReLU6(bn1(conv_dw(x)))))`
 /// with a 3x3 depthwise `conv_dw` of stride s, plus `x` iff `s = 1` and `in = out`.
 pub struct DepthwiseSeparable<T: Float> {
+    /// The 3x3 depthwise conv of stride s, `in → in` (state_dict prefix `conv_dw`).
     pub conv_dw: Conv2d<T>,
+    /// The BatchNorm after `conv_dw`, over `in` channels (state_dict prefix `bn1`).
     pub bn1: BatchNorm<T>,
+    /// The 1x1 pointwise conv `in → out` (state_dict prefix `conv_pw`).
     pub conv_pw: Conv2d<T>,
+    /// The BatchNorm after `conv_pw`, over `out` channels (state_dict prefix `bn2`).
     pub bn2: BatchNorm<T>,
+    /// Whether `x` is added to the output: true iff `s = 1` and `in = out`.
     pub has_skip: bool,
 }
 
@@ -138,12 +143,19 @@ impl<T: Float> Module<T> for DepthwiseSeparable<T> {
 /// ReLU6 → 3x3 depthwise `conv_dw` of stride s → bn2 → ReLU6 → `conv_pwl` 1x1 `mid → out` → bn3
 /// (linear), plus `x` iff `s = 1` and `in = out`; `mid = make_divisible(6·in, 8)`.
 pub struct InvertedResidual<T: Float> {
+    /// The 1x1 expansion conv `in → mid` (state_dict prefix `conv_pw`).
     pub conv_pw: Conv2d<T>,
+    /// The BatchNorm after `conv_pw`, over `mid` channels (state_dict prefix `bn1`).
     pub bn1: BatchNorm<T>,
+    /// The 3x3 depthwise conv of stride s, `mid → mid` (state_dict prefix `conv_dw`).
     pub conv_dw: Conv2d<T>,
+    /// The BatchNorm after `conv_dw`, over `mid` channels (state_dict prefix `bn2`).
     pub bn2: BatchNorm<T>,
+    /// The 1x1 linear projection conv `mid → out` (state_dict prefix `conv_pwl`).
     pub conv_pwl: Conv2d<T>,
+    /// The BatchNorm after `conv_pwl`, over `out` channels, no activation after it (prefix `bn3`).
     pub bn3: BatchNorm<T>,
+    /// Whether `x` is added to the output: true iff `s = 1` and `in = out`.
     pub has_skip: bool,
 }
 
@@ -193,7 +205,9 @@ impl<T: Float> Module<T> for InvertedResidual<T> {
 
 /// One block of the trunk.
 pub enum TrunkBlock<T: Float> {
+    /// A depthwise-separable block (stage 0).
     Ds(DepthwiseSeparable<T>),
+    /// An inverted-residual block (stages 1 to 5).
     Ir(InvertedResidual<T>),
 }
 
@@ -219,8 +233,12 @@ impl<T: Float> Module<T> for TrunkBlock<T> {
 /// each a list of timm stages, each a list of blocks: `blocks[g][i][j]` is named
 /// `block{g}.{i}.{j}` (e.g. `block1.0.1.conv_pwl.weight`, spec §5.1 / §20.2).
 pub struct MobileNetV2<T: Float> {
+    /// The stem conv, 3x3 stride 2, `3 → 32` at full width (state_dict prefix `conv_stem`).
     pub conv_stem: Conv2d<T>,
+    /// The BatchNorm after the stem, followed by ReLU6 (state_dict prefix `bn1`).
     pub bn1: BatchNorm<T>,
+    /// The blocks: `blocks[g][i][j]`, named `block{g}.{i}.{j}`, is block `j` of the `i`-th timm
+    /// stage of group `g`.
     pub blocks: Vec<Vec<Vec<TrunkBlock<T>>>>,
     /// The output channels of `block0` … `block4` (16, 24, 32, 96, 160 at full width).
     pub channels: [usize; 5],

@@ -96,8 +96,11 @@ impl ModeSwitch {
 
 /// One item a module holds, as [`Module::visit`] presents it.
 pub enum Entry<'a, T: Float> {
+    /// A learnt parameter.
     Param(&'a Param<T>),
+    /// A tensor that is state but not learnt (BatchNorm's running statistics).
     Buffer(&'a Buffer<T>),
+    /// A BatchNorm's train/eval switch: no tensor, not saved.
     Mode(&'a ModeSwitch),
     /// A second state_dict name for a tensor another entry owns: PyTorch lists a module that is
     /// registered twice under both names (IGEV's `ResidualBlock`: `norm3` is `downsample.1`,

@@ -10,10 +10,15 @@ use crate::tensor::{Float, Tensor};
 /// `nn.BatchNorm2d` / `nn.BatchNorm3d` (eps 1e-5, momentum 0.1, affine): parameters `weight`,
 /// `bias` and buffers `running_mean`, `running_var`, in that state_dict order.
 pub struct BatchNorm<T: Float> {
+    /// The per-channel scale `γ`, `[C]`, init 1 (state_dict name `weight`).
     pub weight: Param<T>,
+    /// The per-channel shift `β`, `[C]`, init 0 (state_dict name `bias`).
     pub bias: Param<T>,
+    /// The running mean `[C]`, init 0, used in evaluation mode (state_dict name `running_mean`).
     pub running_mean: Buffer<T>,
+    /// The running unbiased variance `[C]`, init 1, used in evaluation mode (`running_var`).
     pub running_var: Buffer<T>,
+    /// The train/eval switch, with the number of spatial axes (2 or 3).
     pub mode: ModeSwitch,
 }
 
@@ -62,7 +67,9 @@ impl<T: Float> Module<T> for BatchNorm<T> {
 /// `'BiasFree'`, whose parameters sit in a `body` scope; `nn.LayerNorm(C)` applied to pixels as
 /// tokens): `weight` and, with bias, `bias`, both `[C]`.
 pub struct ChannelLayerNorm<T: Float> {
+    /// The per-channel scale `[C]`, init 1 (state_dict name `weight`).
     pub weight: Param<T>,
+    /// The per-channel shift `[C]`, init 0 (state_dict name `bias`); `None` for `BiasFree`.
     pub bias: Option<Param<T>>,
 }
 

@@ -14,8 +14,11 @@ use crate::tensor::{Float, Tensor};
 /// AdamW hyper-parameters; the defaults are IGEV's (spec §18.1).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct AdamWConfig {
+    /// `(β₁, β₂)`, the decay rates of the moment estimates; default `(0.9, 0.999)`.
     pub betas: (f64, f64),
+    /// `ε`, added to the denominator; default 1e-8.
     pub eps: f64,
+    /// `λ`, the decoupled weight decay (multiplied by the learning rate); default 1e-5.
     pub weight_decay: f64,
 }
 
@@ -32,6 +35,7 @@ impl Default for AdamWConfig {
 /// One parameter's AdamW state (see [`AdamW::state`]).
 #[derive(Clone, Debug)]
 pub struct ParamState<T: Float> {
+    /// The parameter's state_dict name, checked against the model's on [`AdamW::restore`].
     pub name: String,
     /// Steps this parameter has taken (PyTorch's per-parameter `step`).
     pub steps: u64,

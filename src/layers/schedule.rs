@@ -5,8 +5,11 @@
 /// `div_factor = 25` and `final_div_factor = 1e4`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct OneCycle {
+    /// The peak learning rate `max`, reached at the end of the warm-up.
     pub max_lr: f64,
+    /// `T`, the number of steps the schedule spans.
     pub total_steps: u64,
+    /// The fraction of `T` spent warming up linearly from `max/25` to `max`.
     pub pct_start: f64,
 }
 

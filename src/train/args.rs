@@ -13,7 +13,12 @@ pub enum DataSpec {
     Procedural,
     /// A dataset in its official layout under `root` (spec §18.2): `sceneflow`, `kitti` (2012 and
     /// 2015 training pairs) or `middlebury`.
-    Dataset { name: String, root: PathBuf },
+    Dataset {
+        /// The dataset: `sceneflow`, `kitti` or `middlebury`.
+        name: String,
+        /// The folder holding the dataset's official layout.
+        root: PathBuf,
+    },
 }
 
 /// The settings of a training run.
@@ -21,9 +26,11 @@ pub enum DataSpec {
 pub struct TrainArgs {
     /// Network preset (`igev`, `dmio`, `tiny`).
     pub preset: String,
+    /// Where the training pairs come from (default: the procedural scenes).
     pub data: DataSpec,
     /// Total optimiser steps of the run (fixes the one-cycle schedule, spec §18.1).
     pub steps: u64,
+    /// Pairs per optimiser step (default 4).
     pub batch: usize,
     /// Training crop `(height, width)`; both multiples of 32.
     pub crop: (usize, usize),

@@ -18,8 +18,11 @@ const FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
 /// One validation result: after `step` steps, on `set`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Validation {
+    /// Optimiser steps done when the set was scored (0: before the first step).
     pub step: u64,
+    /// The validation set's name (e.g. `procedural`, `aloe/4`).
     pub set: String,
+    /// End-point error in pixels, the mean over every valid pixel of the set.
     pub epe: f64,
     /// Percentage of valid pixels with error > 2 px.
     pub bad2: f64,

@@ -18,7 +18,12 @@ pub enum TrainError {
     /// A setting is not usable (named in the message).
     Settings(String),
     /// The loss or the gradient of a step was NaN or infinite; nothing was written for it.
-    NotFinite { step: u64, what: &'static str },
+    NotFinite {
+        /// The step's index (0-based).
+        step: u64,
+        /// What was not finite: `loss` or `gradient`.
+        what: &'static str,
+    },
     /// A checkpoint could not be read or written.
     Checkpoint(String),
     /// Training data could not be read.

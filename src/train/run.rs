@@ -17,6 +17,7 @@ use std::time::Instant;
 
 /// A fixed set of pairs the run is measured on (never trained on).
 pub struct ValidationSet {
+    /// The name in `val.csv` and on the plot (e.g. `procedural`, `aloe/4`).
     pub name: String,
     /// Pairs of any size (inference pads them, spec §4); `valid` marks the ground truth to score.
     pub pairs: Vec<Batch>,
@@ -25,6 +26,7 @@ pub struct ValidationSet {
 /// How often the loop validates and checkpoints, and where it stops.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RunOptions {
+    /// Steps between checkpoints (0 counts as 1); there is also one at the end and on an interrupt.
     pub checkpoint_every: u64,
     /// 0 turns validation off.
     pub validate_every: u64,
@@ -37,8 +39,11 @@ pub struct RunOptions {
 
 /// What the loop tells its caller as it goes.
 pub enum Event<'a> {
+    /// A step is done: its statistics and its duration in seconds (batch loading excluded).
     Step(&'a StepStats, f64),
+    /// A validation set has been scored.
     Validation(&'a Validation),
+    /// A checkpoint has been written after this many steps.
     Checkpoint(u64),
 }
 

@@ -23,8 +23,11 @@ pub trait BatchSource: Sync {
 
 /// The endless procedural stream: step `k` takes scenes `k·B … k·B + B − 1` of the seed.
 pub struct ProceduralSource {
+    /// The scene generator, at the run's crop size and scene layout.
     pub generator: SceneGenerator,
+    /// The seed of the scene stream.
     pub seed: u64,
+    /// Pairs per batch `B`.
     pub batch: usize,
 }
 
@@ -53,9 +56,13 @@ pub enum Augmentor {
 /// slot `i` of the run (step `k`, batch position `b`, `i = k·B + b`) reads pair `order_e[i mod n]`
 /// and is augmented from its own seeded generator.
 pub struct DatasetSource {
+    /// The dataset's training pairs, in listing order (`n` of them).
     pub samples: Vec<Sample>,
+    /// The augmentation of every pair read.
     pub augmentor: Augmentor,
+    /// Seeds each epoch's order and each slot's augmentation.
     pub seed: u64,
+    /// Pairs per batch `B`.
     pub batch: usize,
 }
 

@@ -28,6 +28,7 @@ pub struct StepStats {
     pub loss: f64,
     /// End-point error of the last full-resolution prediction over the valid pixels.
     pub epe: f64,
+    /// The learning rate of the one-cycle schedule for this step.
     pub lr: f64,
     /// The global gradient norm before clipping.
     pub grad_norm: f64,
@@ -35,7 +36,9 @@ pub struct StepStats {
 
 /// The network, its optimiser and the position in the run.
 pub struct Trainer {
+    /// The network being trained.
     pub net: Dmio<f32>,
+    /// The run's settings.
     pub args: TrainArgs,
     pub(super) optimizer: AdamW<f32>,
     schedule: OneCycle,

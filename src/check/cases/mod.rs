@@ -51,7 +51,9 @@ impl Domain {
 /// One input of a case.
 #[derive(Clone, Debug)]
 pub struct Input {
+    /// The input's shape.
     pub shape: Vec<usize>,
+    /// Where its values are drawn from.
     pub domain: Domain,
 }
 
@@ -62,7 +64,9 @@ pub type BuildFn<T> = Box<dyn Fn(&[Var<T>]) -> Var<T>>;
 pub struct OpCase<T: Float> {
     /// Unique name; also the fixture file's stem.
     pub name: &'static str,
+    /// The inputs, in the order `build` receives them (fixture keys `x0`, `x1`, …).
     pub inputs: Vec<Input>,
+    /// Computes the output from the input variables.
     pub build: BuildFn<T>,
 }
 

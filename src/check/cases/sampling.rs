@@ -2,7 +2,7 @@
 //! the 3×3 unfold, ReLU6, the softmax over the disparity axis and the two stereo cost volumes.
 //!
 //! Ops with kinks at integers (the sampler's coordinates, ReLU6's input) take an `Any` input `x`
-//! and use `base + 0.5 + 0.4·tanh(x)` ([`fractional`]): a fixed integer `base` per element plus a
+//! and use `base + 0.5 + 0.4·tanh(x)` (`fractional`): a fixed integer `base` per element plus a
 //! fractional part in `(0.114, 0.886)`, so finite differences never cross a kink.
 //! `tests/reference/sampling_cases.py` applies the same transform to the same inputs.
 

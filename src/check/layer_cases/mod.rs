@@ -27,7 +27,9 @@ pub type ForwardFn<T> = Box<dyn Fn(&Tape<T>, &[Var<T>]) -> Var<T>>;
 
 /// A built module and its forward pass over the case's inputs.
 pub struct Built<T: Float> {
+    /// The module, shared with the forward closure.
     pub module: Rc<dyn Module<T>>,
+    /// The forward pass of `module` over the case's inputs.
     pub forward: ForwardFn<T>,
 }
 
@@ -51,7 +53,9 @@ pub type BuildLayerFn<T> = Box<dyn Fn(&Init) -> Built<T>>;
 pub struct LayerCase<T: Float> {
     /// Unique name; also the fixture file's stem (`tests/fixtures/layers/<name>.safetensors`).
     pub name: &'static str,
+    /// The inputs, in the order the forward receives them.
     pub inputs: Vec<Input>,
+    /// Builds the module in the given scope.
     pub build: BuildLayerFn<T>,
 }
 

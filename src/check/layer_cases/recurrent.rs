@@ -22,7 +22,10 @@ const W: usize = 4;
 
 /// A time encoder feeding a T-GRU, as `update_block` chains `time_encoder` and `gru04`.
 pub struct TimeConditionedGru<T: Float> {
+    /// The time encoder whose embedding `t_e` conditions the GRU (state_dict prefix
+    /// `time_encoder`).
     pub time_encoder: TimeEncoder<T>,
+    /// The T-GRU (state_dict prefix `gru04`).
     pub gru04: ConvGru<T>,
 }
 

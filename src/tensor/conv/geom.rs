@@ -9,12 +9,16 @@
 /// e.g. `ConvArgs { stride: [1, 2], ..ConvArgs::new() }`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct ConvArgs<const N: usize> {
+    /// The step between output positions, per axis (default 1).
     pub stride: [usize; N],
+    /// Implicit zero padding on both sides of each axis (default 0).
     pub padding: [usize; N],
+    /// The spacing between kernel taps, per axis (default 1).
     pub dilation: [usize; N],
     /// Extra output size on the far side of a transposed convolution; must be 0 for a
     /// convolution, and less than the stride or the dilation of its axis (as in PyTorch).
     pub output_padding: [usize; N],
+    /// The number of channel groups; `Cin` and `Cout` must both be multiples of it (default 1).
     pub groups: usize,
 }
 
@@ -109,15 +113,25 @@ impl<const N: usize> ConvArgs<N> {
 /// is exactly `w [cout, cin/groups, k]`.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct ConvGeom {
+    /// Batch size `B`.
     pub batch: usize,
+    /// Number of channel groups.
     pub groups: usize,
+    /// Input channels of the convolution (the output channels of its transposed form).
     pub cin: usize,
+    /// Output channels of the convolution (the input channels of its transposed form).
     pub cout: usize,
+    /// Spatial size `[D, H, W]` of the convolution's `x` side.
     pub input: [usize; 3],
+    /// Kernel size `[kD, kH, kW]`.
     pub kernel: [usize; 3],
+    /// Spatial size `[D, H, W]` of the convolution's `y` side.
     pub output: [usize; 3],
+    /// Stride per axis `[D, H, W]`.
     pub stride: [usize; 3],
+    /// Zero padding per axis `[D, H, W]`.
     pub padding: [usize; 3],
+    /// Dilation per axis `[D, H, W]`.
     pub dilation: [usize; 3],
 }
 

@@ -191,7 +191,7 @@ fn columns<T>(data: &[T], rows: usize, ld: usize, p0: usize, p1: usize) -> MatRe
 }
 
 /// `s[c] = Σ_b Σ_o g[b, c, o]` for `g [B, C, …]` with `channels = C`: the bias gradient. One task
-/// per channel, each adding its samples' [`lane_sum`]s in order, in `f64` (rounded once).
+/// per channel, each adding its samples' `lane_sum`s in order, in `f64` (rounded once).
 pub fn channel_sums<T: Float>(g: &Tensor<T>, channels: usize) -> Tensor<T> {
     let batch = g.shape().first().copied().unwrap_or(0);
     if g.ndim() < 2 || g.shape()[1] != channels {

@@ -72,10 +72,15 @@ mod tests;
 /// A transpose is the same data with the strides swapped.
 #[derive(Clone, Copy, Debug)]
 pub struct MatRef<'a, T> {
+    /// The backing slice; it must hold every element the strides address.
     pub data: &'a [T],
+    /// Number of rows.
     pub rows: usize,
+    /// Number of columns.
     pub cols: usize,
+    /// Distance in `data` between element `(i, j)` and `(i + 1, j)`.
     pub row_stride: usize,
+    /// Distance in `data` between element `(i, j)` and `(i, j + 1)`.
     pub col_stride: usize,
 }
 
@@ -107,8 +112,11 @@ impl<'a, T> MatRef<'a, T> {
 /// one slice (windows may overlap).
 #[derive(Clone, Copy, Debug)]
 pub struct Rows<'a, T> {
+    /// The slice the windows are taken from.
     pub src: &'a [T],
+    /// The start in `src` of each row's window; its length is the number of rows.
     pub offsets: &'a [usize],
+    /// Number of columns: the length of every window.
     pub cols: usize,
 }
 

@@ -9,9 +9,13 @@ use crate::tensor::{lit, Float, Tensor};
 /// One output coordinate along an axis reads `w0·in[i0] + w1·in[i1]`.
 #[derive(Clone, Copy, Debug)]
 pub struct Tap<T> {
+    /// Index of the first input sample read.
     pub i0: usize,
+    /// Index of the second input sample read (equal to `i0` at the edge).
     pub i1: usize,
+    /// Weight of `in[i0]`.
     pub w0: T,
+    /// Weight of `in[i1]`.
     pub w1: T,
 }
 
