@@ -306,6 +306,30 @@ impl<T: Float> Module<T> for BlockNorm<T> {
     }
 }
 
+/// `ReLU(norm(conv(x)))`: one stage of a residual or bottleneck block.
+fn conv_norm_relu<T: Float>(
+    tape: &Tape<T>,
+    conv: &Conv2d<T>,
+    norm: &BlockNorm<T>,
+    x: &Var<T>,
+) -> Var<T> {
+    norm.forward(tape, &conv.forward(tape, x)).relu()
+}
+
+/// A block's output `ReLU(shortcut(x) + y)`, the shortcut being the identity when `downsample`
+/// is `None`.
+fn add_shortcut<T: Float>(
+    tape: &Tape<T>,
+    downsample: Option<&Shortcut<T>>,
+    x: &Var<T>,
+    y: &Var<T>,
+) -> Var<T> {
+    match downsample {
+        Some(d) => d.forward(tape, x).add(y).relu(),
+        None => x.add(y).relu(),
+    }
+}
+
 /// The projection shortcut of a block: `downsample.0` = Conv1x1(in → out, stride s, with bias),
 /// `downsample.1` = the block's last norm, which PyTorch registers twice (as `norm3` in a
 /// residual block, `norm4` in a bottleneck block), so its tensors are listed under both names.
@@ -393,19 +417,9 @@ impl<T: Float> ResidualBlock<T> {
 
     /// `x [B, in, H, W]` → `[B, out, H/s, W/s]`.
     pub fn forward(&self, tape: &Tape<T>, x: &Var<T>) -> Var<T> {
-        let y = self
-            .norm1
-            .forward(tape, &self.conv1.forward(tape, x))
-            .relu();
-        let y = self
-            .norm2
-            .forward(tape, &self.conv2.forward(tape, &y))
-            .relu();
-        let shortcut = match &self.downsample {
-            Some(d) => d.forward(tape, x),
-            None => x.clone(),
-        };
-        shortcut.add(&y).relu()
+        let y = conv_norm_relu(tape, &self.conv1, &self.norm1, x);
+        let y = conv_norm_relu(tape, &self.conv2, &self.norm2, &y);
+        add_shortcut(tape, self.downsample.as_ref(), x, &y)
     }
 }
 
@@ -485,23 +499,10 @@ impl<T: Float> BottleneckBlock<T> {
 
     /// `x [B, in, H, W]` → `[B, out, H/s, W/s]`.
     pub fn forward(&self, tape: &Tape<T>, x: &Var<T>) -> Var<T> {
-        let y = self
-            .norm1
-            .forward(tape, &self.conv1.forward(tape, x))
-            .relu();
-        let y = self
-            .norm2
-            .forward(tape, &self.conv2.forward(tape, &y))
-            .relu();
-        let y = self
-            .norm3
-            .forward(tape, &self.conv3.forward(tape, &y))
-            .relu();
-        let shortcut = match &self.downsample {
-            Some(d) => d.forward(tape, x),
-            None => x.clone(),
-        };
-        shortcut.add(&y).relu()
+        let y = conv_norm_relu(tape, &self.conv1, &self.norm1, x);
+        let y = conv_norm_relu(tape, &self.conv2, &self.norm2, &y);
+        let y = conv_norm_relu(tape, &self.conv3, &self.norm3, &y);
+        add_shortcut(tape, self.downsample.as_ref(), x, &y)
     }
 }
 
