@@ -3,10 +3,10 @@
 use dmio::autograd::{Tape, Var};
 use dmio::check::cases::{all_cases, OpCase};
 use dmio::check::default_fixture_dir;
-use dmio::check::fixtures::{compare_fixture, tolerances};
-use dmio::check::gradcheck::{gradcheck, GRADCHECK_TOLERANCE};
+use dmio::check::fixtures::{compare_fixture, tolerances, FixtureResult};
+use dmio::check::gradcheck::{gradcheck, GradcheckResult, GRADCHECK_TOLERANCE};
 use dmio::tensor::random::{normal, rng, uniform};
-use dmio::tensor::{Float, Tensor};
+use dmio::tensor::{Float, Tensor, TensorError};
 
 /// The registered case called `name`; panics if there is none.
 pub fn case<T: Float>(name: &str) -> OpCase<T> {
@@ -75,13 +75,7 @@ pub fn assert_deterministic(
 pub fn check_gradient(name: &str) {
     let case = case::<f64>(name);
     for seed in [1, 2] {
-        let result = gradcheck(&case, seed);
-        assert!(
-            result.max_error <= GRADCHECK_TOLERANCE,
-            "{name} (seed {seed}): gradient error {:.3e} over {} elements exceeds {GRADCHECK_TOLERANCE:e}",
-            result.max_error,
-            result.elements
-        );
+        assert_gradcheck(name, seed, &gradcheck(&case, seed));
     }
 }
 
@@ -94,8 +88,24 @@ pub fn check_fixture(name: &str) {
 }
 
 fn compare_in<T: Float>(name: &str) {
-    let result = compare_fixture(&case::<T>(name), &default_fixture_dir())
-        .unwrap_or_else(|e| panic!("{name} ({}): {e}", T::NAME));
+    let result = compare_fixture(&case::<T>(name), &default_fixture_dir());
+    assert_fixture::<T>(name, result);
+}
+
+/// Fails unless a gradient check of `name` on `seed` is within `GRADCHECK_TOLERANCE`.
+fn assert_gradcheck(name: &str, seed: u64, result: &GradcheckResult) {
+    assert!(
+        result.max_error <= GRADCHECK_TOLERANCE,
+        "{name} (seed {seed}): gradient error {:.3e} over {} elements exceeds {GRADCHECK_TOLERANCE:e}",
+        result.max_error,
+        result.elements
+    );
+}
+
+/// Fails unless the comparison of `name` with its PyTorch fixture in `T` succeeded within the
+/// tolerances of `check::fixtures::tolerances`.
+fn assert_fixture<T: Float>(name: &str, result: Result<FixtureResult, TensorError>) {
+    let result = result.unwrap_or_else(|e| panic!("{name} ({}): {e}", T::NAME));
     let (fwd_tol, grad_tol) = tolerances::<T>();
     assert!(
         result.forward_error <= fwd_tol && result.grad_error <= grad_tol,
@@ -150,13 +160,7 @@ pub fn check_layer_gradient(name: &str) {
     use dmio::check::layer_check::layer_gradcheck;
     let case = layer_case::<f64>(name);
     for seed in [1, 2] {
-        let result = layer_gradcheck(&case, seed);
-        assert!(
-            result.max_error <= GRADCHECK_TOLERANCE,
-            "{name} (seed {seed}): gradient error {:.3e} over {} elements exceeds {GRADCHECK_TOLERANCE:e}",
-            result.max_error,
-            result.elements
-        );
+        assert_gradcheck(name, seed, &layer_gradcheck(&case, seed));
     }
 }
 
@@ -165,17 +169,8 @@ pub fn check_layer_gradient(name: &str) {
 pub fn check_layer_fixture(name: &str) {
     fn compare<T: Float>(name: &str) {
         use dmio::check::layer_check::compare_layer_fixture;
-        let result = compare_layer_fixture(&layer_case::<T>(name), &default_fixture_dir())
-            .unwrap_or_else(|e| panic!("{name} ({}): {e}", T::NAME));
-        let (fwd_tol, grad_tol) = tolerances::<T>();
-        assert!(
-            result.forward_error <= fwd_tol && result.grad_error <= grad_tol,
-            "{name} ({}) vs torch {}: forward error {:.3e} (tol {fwd_tol:e}), gradient error {:.3e} (tol {grad_tol:e})",
-            T::NAME,
-            result.torch_version,
-            result.forward_error,
-            result.grad_error
-        );
+        let result = compare_layer_fixture(&layer_case::<T>(name), &default_fixture_dir());
+        assert_fixture::<T>(name, result);
     }
     compare::<f32>(name);
     compare::<f64>(name);
