@@ -8,10 +8,12 @@
 //! cargo run --release --example layouts -- weights/dmio-tiny.safetensors
 //! ```
 
+#[path = "common/model.rs"]
+mod model;
+
 use dmio::data::{Photos, SceneGenerator, SceneParams};
-use dmio::dmio::model::Dmio;
-use dmio::layers::Module;
 use dmio::train::validation::{procedural_set, score};
+use model::model_from_args;
 use std::error::Error;
 
 /// Scenes per layout, as the ablation's procedural set.
@@ -20,11 +22,7 @@ const SCENES: usize = 16;
 const ITERS: usize = 8;
 
 fn main() -> Result<(), Box<dyn Error>> {
-    let path = std::env::args()
-        .nth(1)
-        .ok_or("usage: layouts MODEL.safetensors")?;
-    let net = Dmio::<f32>::load(&path, None)?;
-    net.set_training(false);
+    let net = model_from_args("layouts")?;
     let near = SceneParams {
         background_depth: 1.0,
         shape_radius: (0.06, 0.7),

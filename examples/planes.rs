@@ -15,11 +15,14 @@
 //! border); the median signed error of `D0` (×4, at 1/4 resolution) and of the answer after
 //! `N = 8` updates, the median absolute error and bad-2 of the answer, in pixels.
 
+#[path = "common/model.rs"]
+mod model;
+
 use dmio::data::{Photos, SceneGenerator, SceneParams};
 use dmio::dmio::model::{Dmio, Stage};
-use dmio::layers::Module;
 use dmio::tensor::Tensor;
 use dmio::train::validation::VALIDATION_SEED;
+use model::model_from_args;
 use std::error::Error;
 
 /// Updates at inference.
@@ -30,11 +33,7 @@ const SCENES: u64 = 8;
 const STARTS: [f64; 2] = [16.0, 40.0];
 
 fn main() -> Result<(), Box<dyn Error>> {
-    let path = std::env::args()
-        .nth(1)
-        .ok_or("usage: planes MODEL.safetensors")?;
-    let net = Dmio::<f32>::load(&path, None)?;
-    net.set_training(false);
+    let net = model_from_args("planes")?;
     println!("    d | D0 signed median | answer signed median | answer |e| median | bad-2 %");
     for start in STARTS {
         for step in 0..=8 {

@@ -24,40 +24,37 @@
 //!   after the update, and the mean size of the context network's gate biases `cz, cr, cq`
 //!   (spec §12; a bias of 20 holds a sigmoid gate at 0 or 1 whatever the GRU's input).
 
+#[path = "common/aloe_crop.rs"]
+mod aloe_crop;
 #[path = "common/matching.rs"]
 mod matching;
+#[path = "common/model.rs"]
+mod model;
 
+use aloe_crop::aloe_crop;
 use dmio::autograd::{Tape, Var};
 use dmio::data::{Photos, SceneGenerator, SceneParams};
 use dmio::dmio::bridge::inference_time;
 use dmio::dmio::model::{Dmio, Encoded, Stage};
 use dmio::eval::downscale::downscale_ground_truth;
-use dmio::layers::Module;
 use dmio::tensor::Tensor;
-use dmio::train::validation::{aloe_set, procedural_set};
+use dmio::train::validation::procedural_set;
 use matching::{block_descriptors, unit_columns};
+use model::model_from_args;
 use std::error::Error;
-use std::path::Path;
 
 /// Updates at inference.
 const ITERS: usize = 8;
-/// The crop of the quarter-size pair (277×320).
-const CROP: (usize, usize) = (256, 320);
 /// Procedural validation scenes for the matching measure.
 const SCENES: usize = 4;
 /// Shifts of the first update's disparity input, in 1/4-resolution units (4 px each).
 const SHIFTS: [f32; 7] = [-2.0, -1.0, -0.5, 0.0, 0.5, 1.0, 2.0];
 
 fn main() -> Result<(), Box<dyn Error>> {
-    let path = std::env::args()
-        .nth(1)
-        .ok_or("usage: updates MODEL.safetensors")?;
-    let net = Dmio::<f32>::load(&path, None)?;
-    net.set_training(false);
-    let set = aloe_set(Path::new("assets/aloe"), 4)?;
-    let pair = &set.pairs[0];
-    let (left, right) = (top_left(&pair.left), top_left(&pair.right));
-    let (gt, valid) = downscale_ground_truth(&top_left(&pair.disparity), &top_left(&pair.valid), 4);
+    let net = model_from_args("updates")?;
+    let crop = aloe_crop()?;
+    let (left, right) = (crop.left, crop.right);
+    let (gt, valid) = downscale_ground_truth(&crop.disparity, &crop.valid, 4);
     let truth = Truth { gt, valid };
 
     let mut previous: Option<Tensor<f32>> = None;
@@ -250,22 +247,6 @@ fn probe_first_update(net: &Dmio<f32>, left: &Tensor<f32>, right: &Tensor<f32>, 
             }
         }
     }
-}
-
-/// The top-left `CROP` of `[.., H, W]`.
-fn top_left(x: &Tensor<f32>) -> Tensor<f32> {
-    let shape = x.shape().to_vec();
-    let n = shape.len();
-    let (h, w) = (shape[n - 2], shape[n - 1]);
-    let (ch, cw) = CROP;
-    let mut out_shape = shape.clone();
-    out_shape[n - 2] = ch;
-    out_shape[n - 1] = cw;
-    let data = x.data();
-    Tensor::from_fn(&out_shape, |i| {
-        let (plane, y, xx) = (i / (ch * cw), (i / cw) % ch, i % cw);
-        data[(plane * h + y) * w + xx]
-    })
 }
 
 fn share(x: &Tensor<f32>, keep: impl Fn(f32) -> bool) -> f64 {

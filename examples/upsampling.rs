@@ -16,32 +16,30 @@
 //! cargo run --release --example upsampling -- weights/dmio-tiny.safetensors
 //! ```
 
+#[path = "common/aloe_crop.rs"]
+mod aloe_crop;
+#[path = "common/model.rs"]
+mod model;
+
+use aloe_crop::aloe_crop;
 use dmio::data::{Batch, Photos, SceneGenerator, SceneParams};
 use dmio::dmio::model::{Dmio, Stage};
-use dmio::layers::Module;
 use dmio::tensor::Tensor;
-use dmio::train::validation::{aloe_set, procedural_set};
+use dmio::train::validation::procedural_set;
+use model::model_from_args;
 use std::error::Error;
-use std::path::Path;
 
 /// Updates at inference.
 const ITERS: usize = 8;
-/// The crop of the quarter-size Aloe pair (277×320) to multiples of 32.
-const CROP: (usize, usize) = (256, 320);
 /// Procedural validation scenes.
 const SCENES: usize = 16;
 /// A neighbourhood whose predictions span more than this (px) counts as an edge.
 const EDGE_SPAN: f32 = 4.0;
 
 fn main() -> Result<(), Box<dyn Error>> {
-    let path = std::env::args()
-        .nth(1)
-        .ok_or("usage: upsampling MODEL.safetensors")?;
-    let net = Dmio::<f32>::load(&path, None)?;
-    net.set_training(false);
+    let net = model_from_args("upsampling")?;
     println!("set        | pixels | answer | cells repeated | oracle | edges: share, answer, repeated, oracle");
-    let aloe = aloe_set(Path::new("assets/aloe"), 4)?.pairs.remove(0);
-    report("aloe/4", &measure(&net, &[crop_top_left(&aloe)]));
+    report("aloe/4", &measure(&net, &[aloe_crop()?]));
     let near = SceneParams {
         background_depth: 1.0,
         shape_radius: (0.06, 0.7),
@@ -133,28 +131,4 @@ fn report(name: &str, c: &Counts) {
         pct(repeated[1], c.edges),
         pct(oracle[1], c.edges),
     );
-}
-
-/// The pair cropped to its top-left `CROP`.
-fn crop_top_left(pair: &Batch) -> Batch {
-    Batch {
-        left: top_left(&pair.left),
-        right: top_left(&pair.right),
-        disparity: top_left(&pair.disparity),
-        valid: top_left(&pair.valid),
-        filled: None,
-    }
-}
-
-/// `[B, C, H, W]` cut to its top-left `CROP`.
-fn top_left(x: &Tensor<f32>) -> Tensor<f32> {
-    let &[b, c, h, w] = x.shape() else {
-        unreachable!("[B, C, H, W]")
-    };
-    let (ch, cw) = CROP;
-    let data = x.data();
-    Tensor::from_fn(&[b, c, ch, cw], |i| {
-        let (plane, y, xx) = (i / (ch * cw), (i / cw) % ch, i % cw);
-        data[(plane * h + y) * w + xx]
-    })
 }
