@@ -70,6 +70,10 @@ pub struct TrainCliArgs {
     /// photograph.
     #[arg(long, value_name = "S")]
     pub supersample: Option<usize>,
+    /// Procedural scenes: how far a noise texture's colours span between its two random colours
+    /// (default 0.15 1; a low LO gives nearly textureless surfaces, like leaves or painted walls).
+    #[arg(long, num_args = 2, value_names = ["LO", "HI"])]
+    pub noise_contrast: Option<Vec<f64>>,
     /// Start from these weights (a dmio model file of the same config) instead of a seeded
     /// initialisation: a fine-tuning stage after another run, with its own schedule and optimiser.
     #[arg(long, value_name = "WEIGHTS")]
@@ -154,6 +158,9 @@ impl TrainCliArgs {
             a.scenes.shape_aspect = (r[0], r[1]);
         }
         a.scenes.supersample = self.supersample.unwrap_or(a.scenes.supersample);
+        if let Some(r) = &self.noise_contrast {
+            a.scenes.noise_contrast = (r[0], r[1]);
+        }
         a.init = self.init.clone();
         a.reinit = self.reinit.clone();
         a.freeze = self.freeze.clone();
@@ -186,6 +193,7 @@ impl TrainCliArgs {
             ("--shape-radius", self.shape_radius.is_some()),
             ("--shape-aspect", self.shape_aspect.is_some()),
             ("--supersample", self.supersample.is_some()),
+            ("--noise-contrast", self.noise_contrast.is_some()),
             ("--init", self.init.is_some()),
             ("--reinit", !self.reinit.is_empty()),
             ("--freeze", !self.freeze.is_empty()),

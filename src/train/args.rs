@@ -1,6 +1,7 @@
 //! What defines a training run: every setting that reaches the numbers, kept with each checkpoint
 //! so that a resumed run continues the same run.
 
+use crate::data::texture::TextureParams;
 use crate::data::SceneParams;
 use crate::dmio::config::TrainingMode;
 use serde_json::{json, Value};
@@ -85,6 +86,9 @@ pub struct SceneLayout {
     pub shape_aspect: (f64, f64),
     /// [`SceneParams::supersample`]: colour sub-samples per pixel along each axis.
     pub supersample: usize,
+    /// [`TextureParams::noise_contrast`]: how far a noise texture's colours span between its two
+    /// random colours (0: a uniform surface, textureless like a leaf or a painted wall).
+    pub noise_contrast: (f64, f64),
 }
 
 impl Default for SceneLayout {
@@ -95,6 +99,7 @@ impl Default for SceneLayout {
             shape_radius: p.shape_radius,
             shape_aspect: p.shape_aspect,
             supersample: p.supersample,
+            noise_contrast: p.texture.noise_contrast,
         }
     }
 }
@@ -109,6 +114,10 @@ impl SceneLayout {
             shape_radius: self.shape_radius,
             shape_aspect: self.shape_aspect,
             supersample: self.supersample,
+            texture: TextureParams {
+                noise_contrast: self.noise_contrast,
+                ..TextureParams::default()
+            },
             ..SceneParams::default()
         }
     }
@@ -175,6 +184,12 @@ impl TrainArgs {
                 "--shape-aspect {lo} {hi}: must be a range 0 < LO <= HI <= 1"
             ));
         }
+        let (lo, hi) = self.scenes.noise_contrast;
+        if !(0.0 <= lo && lo <= hi && hi <= 1.0) {
+            return Err(format!(
+                "--noise-contrast {lo} {hi}: must be a range 0 <= LO <= HI <= 1"
+            ));
+        }
         let supersample = self.scenes.supersample;
         if !(1..=4).contains(&supersample) {
             return Err(format!("--supersample {supersample}: must be 1 to 4"));
@@ -214,6 +229,7 @@ impl TrainArgs {
                 "shape_radius": [self.scenes.shape_radius.0, self.scenes.shape_radius.1],
                 "shape_aspect": [self.scenes.shape_aspect.0, self.scenes.shape_aspect.1],
                 "supersample": self.scenes.supersample,
+                "noise_contrast": [self.scenes.noise_contrast.0, self.scenes.noise_contrast.1],
             },
             "init": self.init.as_ref().map(|p| p.display().to_string()),
             "reinit": self.reinit,
@@ -316,22 +332,24 @@ fn string_list(value: &Value, name: &str) -> Result<Vec<String>, String> {
         .collect()
 }
 
-/// Reads the `scenes` object of [`TrainArgs::to_json`] (a run written before `shape_aspect`
-/// and `supersample` existed used their defaults).
+/// Reads the `scenes` object of [`TrainArgs::to_json`] (a run written before `shape_aspect`,
+/// `supersample` and `noise_contrast` existed used their defaults).
 fn scene_layout(value: &Value) -> Result<SceneLayout, String> {
     let bad = || "training settings: bad `scenes`".to_string();
-    let radius = value["shape_radius"].as_array().filter(|r| r.len() == 2);
-    let radius = radius.and_then(|r| Some((r[0].as_f64()?, r[1].as_f64()?)));
-    let aspect = match value["shape_aspect"].as_array() {
-        None if value["shape_aspect"].is_null() => Some(SceneLayout::default().shape_aspect),
-        a => a
-            .filter(|a| a.len() == 2)
-            .and_then(|a| Some((a[0].as_f64()?, a[1].as_f64()?))),
+    let defaults = SceneLayout::default();
+    let pair = |name: &str| {
+        let pair = value[name].as_array().filter(|r| r.len() == 2);
+        pair.and_then(|r| Some((r[0].as_f64()?, r[1].as_f64()?)))
+    };
+    let optional_pair = |name: &str, default: (f64, f64)| match value[name] {
+        Value::Null => Some(default),
+        _ => pair(name),
     };
     Ok(SceneLayout {
         background_depth: value["background_depth"].as_f64().ok_or_else(bad)?,
-        shape_radius: radius.ok_or_else(bad)?,
-        shape_aspect: aspect.ok_or_else(bad)?,
+        shape_radius: pair("shape_radius").ok_or_else(bad)?,
+        shape_aspect: optional_pair("shape_aspect", defaults.shape_aspect).ok_or_else(bad)?,
+        noise_contrast: optional_pair("noise_contrast", defaults.noise_contrast).ok_or_else(bad)?,
         supersample: match &value["supersample"] {
             Value::Null => 1,
             v => v.as_u64().ok_or_else(bad)? as usize,

@@ -145,6 +145,11 @@ fn misuse_of_resume_and_out_is_refused() {
     refused(&["--shape-aspect", "0", "1"], "--shape-aspect 0 1");
     refused(&["--supersample", "0"], "--supersample 0");
     refused(&["--supersample", "5"], "--supersample 5");
+    refused(
+        &["--noise-contrast", "0.5", "0.2"],
+        "--noise-contrast 0.5 0.2",
+    );
+    refused(&["--noise-contrast", "0", "1.5"], "--noise-contrast 0 1.5");
     let absent = root.path().join("absent.safetensors");
     refused(&["--init", absent.to_str().unwrap()], "--init");
     refused(&["--reinit", "update_block"], "--reinit: needs --init");
@@ -176,6 +181,10 @@ fn misuse_of_resume_and_out_is_refused() {
     refused_on_resume(
         &["--shape-aspect", "0.1", "1"],
         "--shape-aspect: a resumed run keeps",
+    );
+    refused_on_resume(
+        &["--noise-contrast", "0", "1"],
+        "--noise-contrast: a resumed run keeps",
     );
     refused_on_resume(
         &["--context-batch-stats"],

@@ -607,6 +607,63 @@ fn shape_aspect_sets_how_thin_the_shapes_are() {
     }
 }
 
+/// `noise_contrast` sets how textured a noise surface is: at 0 each surface is one colour (the
+/// left image is constant over every layer's pixels), at the default most surfaces vary, and
+/// the geometry does not depend on it.
+#[test]
+fn noise_contrast_sets_how_textured_the_surfaces_are() {
+    let layers_that_vary = |range: (f64, f64)| -> (usize, usize) {
+        let mut params = SceneParams {
+            height: 32,
+            width: 64,
+            ..smooth_params(2.0)
+        };
+        params.texture.noise_contrast = range;
+        let g = generator(params, Photos::none());
+        let (mut varying, mut seen) = (0, 0);
+        for i in 0..6 {
+            let scene = g.scene(9, i);
+            let plane = 32 * 64;
+            let left = scene.left.data();
+            for id in 0..scene.layers.len() {
+                let pixels: Vec<usize> = (0..plane)
+                    .filter(|&p| scene.left_layer[p] as usize == id)
+                    .collect();
+                let Some(&first) = pixels.first() else {
+                    continue;
+                };
+                seen += 1;
+                let differs =
+                    |p: usize| (0..3).any(|c| left[c * plane + p] != left[c * plane + first]);
+                varying += usize::from(pixels.iter().any(|&p| differs(p)));
+            }
+        }
+        (varying, seen)
+    };
+    let (varying, seen) = layers_that_vary((0.0, 0.0));
+    assert!(seen > 20 && varying == 0, "{varying} of {seen} layers vary");
+    let (varying, seen) = layers_that_vary(TextureParams::default().noise_contrast);
+    assert!(varying * 10 >= seen * 9, "{varying} of {seen} layers vary");
+
+    // Another range (LO < HI) draws as many random numbers: the same geometry, other colours.
+    let scenes = |range: (f64, f64)| -> Vec<Scene> {
+        let mut params = SceneParams {
+            height: 32,
+            width: 64,
+            ..SceneParams::default()
+        };
+        params.texture.noise_contrast = range;
+        (0..4)
+            .map(|i| generator(params.clone(), Photos::none()).scene(9, i))
+            .collect()
+    };
+    for (low, default) in scenes((0.0, 0.5)).iter().zip(&scenes((0.15, 1.0))) {
+        assert_eq!(low.disparity, default.disparity);
+        assert_eq!(low.left_layer, default.left_layer);
+        assert_ne!(low.left, default.left);
+    }
+}
+
 /// Bad parameters are errors that name the field.
 #[test]
 fn invalid_parameters_are_reported() {

@@ -272,6 +272,7 @@ fn a_fine_tuning_stage_starts_from_the_given_weights() {
             shape_radius: (0.1, 0.7),
             shape_aspect: (0.1, 0.9),
             supersample: 2,
+            noise_contrast: (0.0, 0.5),
         },
         ..args()
     };
@@ -307,11 +308,16 @@ fn a_fine_tuning_stage_starts_from_the_given_weights() {
     let scenes = older["scenes"].as_object_mut().unwrap();
     assert!(scenes.remove("supersample").is_some());
     assert!(scenes.remove("shape_aspect").is_some());
+    assert!(scenes.remove("noise_contrast").is_some());
     let back = TrainArgs::from_json(&older).unwrap();
     assert_eq!(back.scenes.supersample, 1);
     assert_eq!(
         back.scenes.shape_aspect,
         SceneLayout::default().shape_aspect
+    );
+    assert_eq!(
+        back.scenes.noise_contrast,
+        SceneLayout::default().noise_contrast
     );
     let mut old = args().to_json();
     let fields = old.as_object_mut().unwrap();
