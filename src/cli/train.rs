@@ -86,6 +86,10 @@ pub struct TrainCliArgs {
     /// train the rest.
     #[arg(long, value_name = "MODULE", num_args = 1..)]
     pub freeze: Vec<String>,
+    /// The --freeze modules' BatchNorms also keep their running statistics (evaluation mode),
+    /// so that the frozen part computes in training what it computes at inference.
+    #[arg(long)]
+    pub freeze_statistics: bool,
     /// Let the context network's (cnet's) BatchNorms use batch statistics during training
     /// instead of IGEV's freeze_bn, which keeps every 2-D BatchNorm at its running statistics.
     #[arg(long)]
@@ -94,6 +98,11 @@ pub struct TrainCliArgs {
     /// correlation over each pixel's disparity range at its true match (not the paper's loss).
     #[arg(long, value_name = "WEIGHT")]
     pub matching_loss: Option<f64>,
+    /// Add a full-resolution refinement of this width after the last upsampling (not the
+    /// paper's): a residual network on the disparity, the left image and the photometric error.
+    /// With --init from a network without one, it is drawn from --seed.
+    #[arg(long, value_name = "CHANNELS")]
+    pub refinement: Option<usize>,
     /// Output folder (created; must not hold a run already).
     #[arg(long, required_unless_present = "resume")]
     pub out: Option<PathBuf>,
@@ -164,8 +173,10 @@ impl TrainCliArgs {
         a.init = self.init.clone();
         a.reinit = self.reinit.clone();
         a.freeze = self.freeze.clone();
+        a.freeze_statistics = self.freeze_statistics;
         a.context_batch_stats = self.context_batch_stats;
         a.matching_loss = self.matching_loss.unwrap_or(a.matching_loss);
+        a.refinement = self.refinement.unwrap_or(a.refinement);
         if a.seed == VALIDATION_SEED {
             return Err(CliError::input(format!(
                 "--seed {VALIDATION_SEED} is the validation scenes' seed"
@@ -197,8 +208,10 @@ impl TrainCliArgs {
             ("--init", self.init.is_some()),
             ("--reinit", !self.reinit.is_empty()),
             ("--freeze", !self.freeze.is_empty()),
+            ("--freeze-statistics", self.freeze_statistics),
             ("--context-batch-stats", self.context_batch_stats),
             ("--matching-loss", self.matching_loss.is_some()),
+            ("--refinement", self.refinement.is_some()),
         ];
         match given.iter().find(|(_, g)| *g) {
             Some((name, _)) => Err(CliError::input(format!(

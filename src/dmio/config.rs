@@ -97,6 +97,9 @@ pub struct Config {
     pub max_disp: usize,
     /// The channel widths of every module.
     pub widths: Widths,
+    /// Width of the full-resolution refinement after the last upsampling (`refinement::Refinement`;
+    /// not the paper's, ours); 0, off, in every preset.
+    pub refinement: usize,
 }
 
 /// A config that cannot be used: the field at fault and why.
@@ -156,6 +159,7 @@ impl Config {
                 agent_grid: 7,
                 time_hidden: 512,
             },
+            refinement: 0,
         }
     }
 

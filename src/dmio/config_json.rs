@@ -22,7 +22,7 @@ impl Config {
                 json!({"kind": "sigmoid", "start": start, "end": end, "tau": tau})
             }
         };
-        json!({
+        let mut value = json!({
             "preset": self.preset,
             "channel_attention": self.channel_attention,
             "ffn": self.ffn,
@@ -54,10 +54,16 @@ impl Config {
                 "agent_grid": w.agent_grid,
                 "time_hidden": w.time_hidden,
             },
-        })
+        });
+        // Written only when on, so that a config without it reads (and writes) as it always did.
+        if self.refinement > 0 {
+            value["refinement"] = json!(self.refinement);
+        }
+        value
     }
 
-    /// Reads and validates a config written by [`Config::to_json`].
+    /// Reads and validates a config written by [`Config::to_json`]. Every field is required but
+    /// `refinement`, which is absent when 0.
     pub fn from_json(text: &str) -> Result<Self, ConfigError> {
         let value: Value =
             serde_json::from_str(text).map_err(|e| bad("config", format!("not JSON: {e}")))?;
@@ -119,6 +125,10 @@ impl Config {
             infer_iters: top.count("infer_iters")?,
             max_disp: top.count("max_disp")?,
             widths: w,
+            refinement: match top.map.contains_key("refinement") {
+                true => top.count("refinement")?,
+                false => 0,
+            },
         };
         top.finish()?;
         config.validate()?;

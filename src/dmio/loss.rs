@@ -85,6 +85,18 @@ pub fn total_loss_filled<T: Float>(
     }
 }
 
+/// The loss of the full-resolution refinement (`refinement::Refinement`; not the paper's): the
+/// masked L1 of the refined disparity `[B, 1, H, W]` over the valid pixels (spec §17.1), with
+/// weight 1, added to Eq. (19).
+pub fn refinement_loss<T: Float>(
+    refined: &Var<T>,
+    gt: &Tensor<T>,
+    valid: &Tensor<T>,
+    max_disp: usize,
+) -> Var<T> {
+    l1_masked(refined, gt, &valid_mask(gt, valid, max_disp))
+}
+
 /// The classes and targets of [`matching_loss`] at 1/4 resolution, per left pixel
 /// `m = (b·h + y)·w + x` (rows) and right-image column `x'` (classes): `[B·h·w, w]` each, with
 /// the row validity `[B·h·w]`.

@@ -12,6 +12,7 @@ pub mod geometry;
 pub mod inference;
 pub mod loss;
 pub mod model;
+pub mod refinement;
 pub mod trace;
 pub mod update;
 pub mod upsample;

@@ -8,6 +8,7 @@ use super::context::{Context, ContextNetwork};
 use super::cost_volume::{CostAggregation, Volumes};
 use super::feature::{Descriptor, FeatureList, FeatureNetwork, Stem};
 use super::geometry::GeometryVolume;
+use super::refinement::{guide, Refinement};
 use super::update::UpdateBlock;
 use super::upsample::context_upsample;
 use crate::autograd::{Tape, Var};
@@ -52,6 +53,9 @@ pub struct Dmio<T: Float> {
     pub context: ContextNetwork<T>,
     /// The update operator, run once per iteration (spec §12–§13; prefix `update_block`).
     pub update_block: UpdateBlock<T>,
+    /// The full-resolution refinement of the answer, when `config.refinement > 0` (not the paper's;
+    /// prefix `refinement`).
+    pub refinement: Option<Refinement<T>>,
 }
 
 /// `ConvT(cin → 9, 4×4, stride 2, pad 1, with bias)`: the superpixel-weight logits at full size.
@@ -93,6 +97,8 @@ pub struct TrainOutput<T: Float> {
     /// `disp[k]` upsampled, `[B, 1, H, W]` in full-resolution pixels: the inputs of `L_pixel` and
     /// `L_diff`.
     pub disp_full: Vec<Var<T>>,
+    /// The last of `disp_full` refined at full resolution, when the network has a refinement.
+    pub refined: Option<Var<T>>,
 }
 
 /// Spec §4: `2·(I/255) − 1` for images in `[0, 255]`.
@@ -153,6 +159,8 @@ impl<T: Float> Dmio<T> {
             spx_gru: spx_logits(&init.sub("spx_gru"), 2 * s2),
             context: ContextNetwork::new(&init, &config),
             update_block: UpdateBlock::new(&init.sub("update_block"), &config, geometry_channels),
+            refinement: (config.refinement > 0)
+                .then(|| Refinement::new(&init.sub("refinement"), config.refinement)),
             feature,
             config,
         }
@@ -222,6 +230,20 @@ impl<T: Float> Dmio<T> {
         context_upsample(&disp.mul_scalar(lit(4.0)), &weights)
     }
 
+    /// The refinement of a full-resolution disparity `disp [B, 1, H, W]` of the images `left`,
+    /// `right` (in `[0, 255]`), or `None` for a network without one.
+    fn refine_full(
+        &self,
+        tape: &Tape<T>,
+        left: &Tensor<T>,
+        right: &Tensor<T>,
+        disp: &Var<T>,
+    ) -> Option<Var<T>> {
+        let refinement = self.refinement.as_ref()?;
+        let guide = guide(&normalise(left), &normalise(right), &disp.value());
+        Some(refinement.forward(tape, disp, &Var::constant(guide)))
+    }
+
     /// One update at the disparity input `state` (data), with hidden states carried in `hidden`.
     fn step(
         &self,
@@ -286,7 +308,10 @@ impl<T: Float> Dmio<T> {
             disp_full.push(self.upsample(tape, &d, &out.mask_feature, &enc.stem_2x));
             disp.push(d);
         }
+        let last = disp_full.last().expect("at least one iteration");
+        let refined = self.refine_full(tape, left, right, last);
         TrainOutput {
+            refined,
             d0_full,
             lookup0: lookup0.expect("at least one iteration"),
             disp,
@@ -310,12 +335,14 @@ impl<T: Float> Module<T> for Dmio<T> {
         self.spx_gru.visit(f);
         self.context.visit(f);
         self.update_block.visit(f);
+        self.refinement.visit(f);
     }
 }
 
 impl<T: Float> Dmio<T> {
     /// Inference (spec §15.1 test mode, §15.4) on images in `[0, 255]` whose sides are
-    /// multiples of 32: no tape, `iters` steps at `t = k/N`, only the last prediction upsampled.
+    /// multiples of 32: no tape, `iters` steps at `t = k/N`, only the last prediction upsampled
+    /// (and refined, when the network has a refinement).
     /// Call `set_training(false)` first for the running statistics.
     pub fn infer_aligned(&self, left: &Tensor<T>, right: &Tensor<T>, iters: usize) -> Tensor<T> {
         self.infer_aligned_observed(left, right, iters, &mut |_| {})
@@ -373,7 +400,10 @@ impl<T: Float> Dmio<T> {
         }
         let (disp, mask) = last.expect("at least one iteration");
         let up = self.upsample(&tape, &Var::constant(disp), &mask, &enc.stem_2x);
-        up.value().clone()
+        match self.refine_full(&tape, left, right, &up) {
+            Some(refined) => refined.value().clone(),
+            None => up.value().clone(),
+        }
     }
 }
 

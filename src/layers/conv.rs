@@ -80,6 +80,12 @@ impl<const N: usize> ConvSpec<N> {
         self
     }
 
+    /// The same spacing between kernel taps on every axis (`dilation=d`).
+    pub fn dilation(mut self, d: usize) -> Self {
+        self.args = self.args.dilation(d);
+        self
+    }
+
     /// The number of channel groups (`groups = cin` for a depthwise convolution).
     pub fn groups(mut self, g: usize) -> Self {
         self.args = self.args.groups(g);

@@ -62,6 +62,11 @@ pub struct TrainArgs {
     /// the rest on top of them, e.g. the update block on a fixed encoder). Their BatchNorm running
     /// statistics, if in training mode, still move.
     pub freeze: Vec<String>,
+    /// The BatchNorms of the `freeze` modules keep their running statistics and normalise with
+    /// them (evaluation mode) in training steps too, so that the frozen part computes in
+    /// training what it computes at inference (IGEV's `freeze_bn` does this for the 2-D ones
+    /// only).
+    pub freeze_statistics: bool,
     /// The context network's (`cnet`'s) BatchNorms normalise with batch statistics (and update
     /// their running statistics) during training instead of staying frozen at their running
     /// statistics as IGEV's `freeze_bn` leaves every 2-D BatchNorm (spec §18.4): a departure
@@ -71,6 +76,10 @@ pub struct TrainArgs {
     /// a departure from the paper that asks the matching descriptors to match on their own;
     /// 0 (the default) leaves it out.
     pub matching_loss: f64,
+    /// Width of the network's full-resolution refinement (`Config::refinement`; not the paper's);
+    /// 0, the default, leaves it out. With `init` from a network without one, it is drawn from
+    /// `seed` and the file's weights fill the rest.
+    pub refinement: usize,
 }
 
 /// The settings of the procedural scenes that a run may change (the rest are the defaults of
@@ -143,8 +152,10 @@ impl TrainArgs {
             init: None,
             reinit: Vec::new(),
             freeze: Vec::new(),
+            freeze_statistics: false,
             context_batch_stats: false,
             matching_loss: 0.0,
+            refinement: 0,
         }
     }
 
@@ -168,6 +179,11 @@ impl TrainArgs {
         let depth = self.scenes.background_depth;
         if !(0.0..=1.0).contains(&depth) {
             return Err(format!("--background-depth {depth}: must lie in [0, 1]"));
+        }
+        if self.freeze_statistics && self.freeze.is_empty() {
+            return Err(
+                "--freeze-statistics: needs --freeze (the modules whose statistics stay)".into(),
+            );
         }
         if !self.reinit.is_empty() && self.init.is_none() {
             return Err("--reinit: needs --init (a seeded run is drawn afresh already)".into());
@@ -234,8 +250,10 @@ impl TrainArgs {
             "init": self.init.as_ref().map(|p| p.display().to_string()),
             "reinit": self.reinit,
             "freeze": self.freeze,
+            "freeze_statistics": self.freeze_statistics,
             "context_batch_stats": self.context_batch_stats,
             "matching_loss": self.matching_loss,
+            "refinement": self.refinement,
         })
     }
 
@@ -306,6 +324,12 @@ impl TrainArgs {
                 Some(names) => string_list(names, "freeze")?,
                 None => Vec::new(),
             },
+            freeze_statistics: match value.get("freeze_statistics") {
+                Some(v) => v
+                    .as_bool()
+                    .ok_or("training settings: `freeze_statistics` is not a boolean")?,
+                None => false,
+            },
             context_batch_stats: match value.get("context_batch_stats") {
                 Some(v) => v
                     .as_bool()
@@ -317,6 +341,13 @@ impl TrainArgs {
                     .as_f64()
                     .ok_or("training settings: `matching_loss` is not a number")?,
                 None => 0.0,
+            },
+            refinement: match value.get("refinement") {
+                Some(v) => v
+                    .as_u64()
+                    .ok_or("training settings: `refinement` is not an unsigned integer")?
+                    as usize,
+                None => 0,
             },
         })
     }

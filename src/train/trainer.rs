@@ -7,8 +7,9 @@ use super::TrainError;
 use crate::autograd::{zero_grad, Tape};
 use crate::dmio::bridge::training_times;
 use crate::dmio::config::{Config, TrainingMode, UpdateRule};
-use crate::dmio::loss::{matching_loss, total_loss_filled, valid_mask};
+use crate::dmio::loss::{matching_loss, refinement_loss, total_loss_filled, valid_mask};
 use crate::dmio::model::Dmio;
+use crate::layers::checkpoint::load_state_dict;
 use crate::layers::optim::{clip_grad_norm, AdamW, AdamWConfig};
 use crate::layers::schedule::OneCycle;
 use crate::layers::{Entry, Module, StateDict};
@@ -63,9 +64,10 @@ impl Trainer {
             config.training = mode;
         }
         config.reproject = args.reproject.unwrap_or(config.reproject);
+        config.refinement = args.refinement;
         let net = match &args.init {
             Some(path) => {
-                let net = initial_weights(path, &config)?;
+                let net = initial_weights(path, &config, args.seed)?;
                 redraw(&net, &args.reinit, args.seed)?;
                 net
             }
@@ -100,12 +102,23 @@ impl Trainer {
 
     /// Puts the network in its mode for training steps: BatchNorms in training mode, then the
     /// 2-D ones frozen (IGEV's `freeze_bn`, spec §18.4) except, with `context_batch_stats`, the
-    /// context network's.
+    /// context network's; with `freeze_statistics`, those of the `freeze` modules frozen too.
     pub(super) fn training_mode(&self) {
         self.net.set_training(true);
         self.net.freeze_batch_norms_2d();
         if self.args.context_batch_stats {
             self.net.context.cnet.set_training(true);
+        }
+        if self.args.freeze_statistics {
+            // A BatchNorm's mode switch is visited right after its tensors (`layers::norm`), so
+            // it belongs to the module of the name before it.
+            let mut last = String::new();
+            self.net.visit(&mut |entry| match entry {
+                Entry::Param(p) => last = p.name().to_string(),
+                Entry::Buffer(b) => last = b.name().to_string(),
+                Entry::Mode(m) if inside(&last, &self.args.freeze) => m.set(false),
+                _ => {}
+            });
         }
     }
 
@@ -147,8 +160,14 @@ impl Trainer {
             let matching = matching_loss(correlation, gt, valid, max_disp);
             loss = loss.add(&matching.mul_scalar(self.args.matching_loss as f32));
         }
+        if let Some(refined) = &out.refined {
+            loss = loss.add(&refinement_loss(refined, gt, valid, max_disp));
+        }
         let value = loss.value().item() as f64;
-        let last = out.disp_full.last().expect("at least one iteration");
+        let last = match &out.refined {
+            Some(refined) => refined,
+            None => out.disp_full.last().expect("at least one iteration"),
+        };
         let epe = end_point_error(last.value(), &batch.disparity, &batch.valid, max_disp);
         let params = self.optimizer.params().to_vec();
         // Frozen parameters receive gradients too; they are dropped with the others.
@@ -182,17 +201,36 @@ impl Trainer {
 
 /// The weights of a fine-tuning stage: the model file at `path`, whose config must be `config`
 /// (the one the run's settings give), so that the stage trains the network it says it trains.
-fn initial_weights(path: &Path, config: &Config) -> Result<Dmio<f32>, TrainError> {
+/// The one difference allowed is a refinement that the file lacks: it is drawn from `seed`
+/// (as a seeded run draws it) and the file's weights fill the rest.
+fn initial_weights(path: &Path, config: &Config, seed: u64) -> Result<Dmio<f32>, TrainError> {
     let shown = path.display();
     let net = Dmio::<f32>::load(path, None)
         .map_err(|e| TrainError::Settings(format!("--init: {}", e.0)))?;
-    if &net.config != config {
+    let adds_refinement = net.config.refinement == 0 && config.refinement > 0;
+    let without_refinement = Config {
+        refinement: net.config.refinement,
+        ..config.clone()
+    };
+    let expected = if adds_refinement {
+        &without_refinement
+    } else {
+        config
+    };
+    if &net.config != expected {
         return Err(TrainError::Settings(format!(
             "--init {shown}: its network config differs from the one the settings give \
-             (preset, --iters, --training-mode, --reproject)"
+             (preset, --iters, --training-mode, --reproject, --refinement)"
         )));
     }
-    Ok(net)
+    if !adds_refinement {
+        return Ok(net);
+    }
+    let refined = Dmio::new(config.clone(), seed);
+    let mut state = refined.state_dict();
+    state.extend(net.state_dict());
+    load_state_dict(&refined, &state).map_err(|e| TrainError::Settings(e.0))?;
+    Ok(refined)
 }
 
 /// Draws the parameters and buffers of the top-level modules `modules` of `net` (state_dict

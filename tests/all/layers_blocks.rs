@@ -28,6 +28,7 @@ layer_case_tests!(dmio::check::layer_cases::blocks::cases;
     residual_block_identity, residual_block_downsample, residual_block_no_norm,
     bottleneck_block_downsample, bottleneck_block_identity, feature_att,
     mobilenet_ds_block, mobilenet_ir_block_residual, mobilenet_ir_block_stride2,
+    disparity_refinement,
 );
 
 /// The narrow trunk (`trunk_case`, outside the gradient-checked family: see its docs) against

@@ -23,6 +23,7 @@ mod dmio_context;
 mod dmio_features;
 mod dmio_model;
 mod dmio_refine;
+mod dmio_refinement;
 mod dmio_train;
 mod dmio_update;
 mod eval_datasets;

@@ -327,7 +327,102 @@ fn a_fine_tuning_stage_starts_from_the_given_weights() {
     fields.remove("freeze");
     fields.remove("context_batch_stats");
     fields.remove("matching_loss");
+    fields.remove("refinement");
+    fields.remove("freeze_statistics");
     assert_eq!(TrainArgs::from_json(&old).unwrap(), args());
+}
+
+/// `refinement` with `init` from a network without one: every tensor of the file is kept, the
+/// refinement starts as a seeded run of the stage's seed starts it (bit for bit); with the rest
+/// frozen and `freeze_statistics`, training moves the refinement alone, running statistics
+/// included; the run resumes with it, and its model file says so. A file whose refinement
+/// differs from the settings' is refused; `freeze_statistics` without `freeze` too.
+#[test]
+fn a_stage_can_add_a_refinement_to_a_trained_network() {
+    use dmio::dmio::model::Dmio;
+    let dir = tempfile::tempdir().unwrap();
+    let weights = first_stage(dir.path());
+    let modules: Vec<String> = Dmio::<f32>::load(&weights, None)
+        .unwrap()
+        .state_dict()
+        .into_keys()
+        .map(|k| k.split('.').next().unwrap().to_string())
+        .collect::<std::collections::BTreeSet<_>>()
+        .into_iter()
+        .collect();
+    let stage_args = TrainArgs {
+        seed: 12,
+        steps: 4,
+        init: Some(weights.clone()),
+        refinement: 8,
+        freeze: modules,
+        freeze_statistics: true,
+        ..args()
+    };
+    let mut stage = Trainer::new(stage_args.clone()).unwrap();
+    let file = bits_of(&Dmio::<f32>::load(&weights, None).unwrap());
+    let seeded = bits_of(&Dmio::<f32>::new(stage.net.config.clone(), 12));
+    let start = bits(&stage);
+    assert_eq!(start.len(), seeded.len());
+    assert!(start.len() > file.len());
+    for (name, got) in &start {
+        let want = match name.starts_with("refinement.") {
+            true => &seeded.iter().find(|(k, _)| k == name).unwrap().1,
+            false => &file.iter().find(|(k, _)| k == name).unwrap().1,
+        };
+        assert!(got == want, "{name} does not start where it should");
+    }
+
+    let stage_dir = tempfile::tempdir().unwrap();
+    assert_eq!(
+        go(&mut stage, stage_dir.path(), Some(2)),
+        Ok(Outcome::Paused)
+    );
+    drop(stage);
+    let mut resumed = load_state(&stage_dir.path().join("state.safetensors")).unwrap();
+    assert_eq!(resumed.args, stage_args);
+    assert_eq!(
+        go(&mut resumed, stage_dir.path(), None),
+        Ok(Outcome::Finished)
+    );
+    let end = bits(&resumed);
+    let mut moved = Vec::new();
+    for ((name, before), (_, after)) in start.iter().zip(&end) {
+        if before != after {
+            moved.push(name.clone());
+        }
+    }
+    // With `freeze_statistics` nothing outside the refinement moves, the 3-D BatchNorms'
+    // running statistics included (without it those move, as in every training step).
+    assert!(
+        moved.contains(&"refinement.head.weight".to_string()),
+        "{moved:?}"
+    );
+    assert!(
+        moved.iter().all(|n| n.starts_with("refinement.")),
+        "{moved:?}"
+    );
+    let saved = Dmio::<f32>::load(stage_dir.path().join("model.safetensors"), None).unwrap();
+    assert_eq!(saved.config.refinement, 8);
+
+    let wider = TrainArgs {
+        init: Some(stage_dir.path().join("model.safetensors")),
+        refinement: 16,
+        freeze: Vec::new(),
+        ..args()
+    };
+    let err = Trainer::new(wider)
+        .err()
+        .expect("a refinement that differs");
+    assert!(err.to_string().contains("config differs"), "{err}");
+    let nothing_frozen = TrainArgs {
+        freeze_statistics: true,
+        ..args()
+    };
+    let err = Trainer::new(nothing_frozen)
+        .err()
+        .expect("no module to keep");
+    assert!(err.to_string().contains("--freeze-statistics"), "{err}");
 }
 
 /// `reinit` with `init`: the named modules start as a seeded run of the stage's seed starts them

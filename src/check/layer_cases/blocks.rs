@@ -1,9 +1,10 @@
-//! Layer cases: the IGEV / RAFT-Stereo convolution blocks (spec §3) and the MobileNetV2 trunk
-//! with its two block types (spec §5.1).
+//! Layer cases: the IGEV / RAFT-Stereo convolution blocks (spec §3), the MobileNetV2 trunk
+//! with its two block types (spec §5.1) and the full-resolution refinement (ours).
 
 use super::{built, layer_case, LayerCase};
 use crate::autograd::Var;
 use crate::check::cases::{input, Domain};
+use crate::dmio::refinement::Refinement;
 use crate::layers::blocks::{
     BasicConv, BasicConv2d, BasicConv3d, BasicConvIn, BlockInit, BottleneckBlock, Conv2x, Conv2xIn,
     FeatureAtt, NormFn, ResidualBlock,
@@ -117,6 +118,17 @@ pub fn cases<T: Float>() -> Vec<LayerCase<T>> {
             let m = InvertedResidual::<T>::new(init, 3, 4, 2);
             built(m, |m, tape, x| m.forward(tape, &x[0]))
         }),
+        // The full-resolution refinement (ours, `dmio::refinement`), 4 wide: the disparity and
+        // the guide; 10×10 so that the dilation-8 block sees past the padding.
+        layer_case(
+            "disparity_refinement",
+            two(&[2, 1, 10, 10], &[2, 6, 10, 10]),
+            |init| {
+                built(Refinement::<T>::new(init, 4), |m, tape, x| {
+                    m.forward(tape, &x[0], &x[1])
+                })
+            },
+        ),
     ]
 }
 

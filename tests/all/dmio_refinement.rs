@@ -1,0 +1,115 @@
+//! The full-resolution refinement (`dmio::refinement`, ours, not the paper's): its guide's
+//! photometric error against pairs whose true match is known, a new refinement is the identity,
+//! and it is in the config (JSON) only when on. The layer itself is checked by finite
+//! differences and against torch as the layer case `disparity_refinement`
+//! (`tests/all/layers_blocks.rs`).
+
+use dmio::dmio::config::Config;
+use dmio::dmio::model::Dmio;
+use dmio::dmio::refinement::guide;
+use dmio::layers::Module;
+use dmio::tensor::random::{rng, uniform};
+use dmio::tensor::Tensor;
+
+/// `[1, 3, h, w]` whose pixel `(c, y, x)` is `f(c, y, x)`.
+fn image(h: usize, w: usize, f: impl Fn(usize, usize, usize) -> f64 + Sync) -> Tensor<f64> {
+    Tensor::from_fn(&[1, 3, h, w], |i| f(i / (h * w), (i / w) % h, i % w))
+}
+
+/// A right image that is the left one moved `d` whole pixels to the left (`right(x − d) =
+/// left(x)`): the error is exactly 0 where the match is in view, and also 0 (by definition)
+/// where `x − d < 0`; the first three channels are the left image. At the wrong sign of the
+/// disparity the error is not 0, so the test tells the directions apart.
+#[test]
+fn the_photometric_error_vanishes_at_the_true_integer_match() {
+    let (h, w, d) = (3, 12, 4);
+    let mut r = rng(3);
+    let left = uniform::<f64>(&[1, 3, h, w], -1.0, 1.0, &mut r);
+    let beyond = uniform::<f64>(&[1, 3, h, w], -1.0, 1.0, &mut r);
+    // right(x') = left(x' + d) where that is in the image, noise past it.
+    let right = image(h, w, |c, y, x| match x + d < w {
+        true => left.data()[(c * h + y) * w + x + d],
+        false => beyond.data()[(c * h + y) * w + x],
+    });
+    let disp = Tensor::full(&[1, 1, h, w], d as f64);
+    let g = guide(&left, &right, &disp);
+    assert_eq!(g.shape(), [1, 6, h, w]);
+    assert_eq!(&g.data()[..3 * h * w], left.data());
+    assert!(g.data()[3 * h * w..].iter().all(|&e| e == 0.0));
+    let wrong = guide(&left, &right, &Tensor::full(&[1, 1, h, w], -(d as f64)));
+    assert!(wrong.data()[3 * h * w..].iter().any(|&e| e > 0.1));
+}
+
+/// On images linear along the row, `left(x) = a·x + b`, `right(x) = a·(x + d) + b`, the linear
+/// interpolation of the right image is exact: at a fractional `d` the error is 0 to rounding
+/// where `x − d` lies in the image, and the pixels whose match falls left of it (`x < d`) are 0.
+#[test]
+fn the_photometric_error_interpolates_the_right_image_linearly() {
+    let (h, w, d) = (2, 9, 2.75);
+    let slope = |c: usize| 0.1 + 0.05 * c as f64;
+    let left = image(h, w, |c, _, x| slope(c) * x as f64 - 0.4);
+    let right = image(h, w, |c, _, x| slope(c) * (x as f64 + d) - 0.4);
+    let g = guide(&left, &right, &Tensor::full(&[1, 1, h, w], d));
+    for c in 0..3 {
+        for y in 0..h {
+            for x in 0..w {
+                let e = g.data()[((3 + c) * h + y) * w + x];
+                assert!(e.abs() < 1e-12, "channel {c}, pixel ({y}, {x}): error {e}");
+            }
+        }
+    }
+    // A wrong disparity leaves the error `slope · |Δd|` in view.
+    let g = guide(&left, &right, &Tensor::full(&[1, 1, h, w], d - 0.5));
+    let e = g.data()[(3 * h + 1) * w + 6];
+    assert!((e - 0.5 * slope(0)).abs() < 1e-12, "{e}");
+}
+
+/// A network with a refinement answers exactly as the same seed's network without one (its head
+/// starts at zero), and the other modules' initial weights do not depend on it.
+#[test]
+fn a_new_refinement_is_the_identity() {
+    let plain = Dmio::<f32>::new(Config::tiny(), 4);
+    let refined = Dmio::<f32>::new(
+        Config {
+            refinement: 8,
+            ..Config::tiny()
+        },
+        4,
+    );
+    let extra: Vec<String> = refined
+        .state_dict()
+        .into_keys()
+        .filter(|k| !plain.state_dict().contains_key(k))
+        .collect();
+    assert!(!extra.is_empty() && extra.iter().all(|k| k.starts_with("refinement.")));
+    for (name, value) in plain.state_dict() {
+        assert_eq!(value.data(), refined.state_dict()[&name].data(), "{name}");
+    }
+    let mut r = rng(5);
+    let left = uniform::<f32>(&[1, 3, 64, 96], 0.0, 255.0, &mut r);
+    let right = uniform::<f32>(&[1, 3, 64, 96], 0.0, 255.0, &mut r);
+    plain.set_training(false);
+    refined.set_training(false);
+    let a = plain.infer(&left, &right, 2);
+    let b = refined.infer(&left, &right, 2);
+    assert_eq!(a.data(), b.data());
+}
+
+/// The config carries `refinement` only when it is on, so the files written before it existed
+/// read as they did and the presets' JSON is unchanged; a bad value names the field.
+#[test]
+fn the_refinement_is_in_the_config_only_when_on() {
+    let plain = Config::tiny().to_json();
+    assert!(plain.get("refinement").is_none());
+    let on = Config {
+        refinement: 16,
+        ..Config::tiny()
+    };
+    let text = on.to_json().to_string();
+    assert!(text.contains("\"refinement\":16"));
+    assert_eq!(Config::from_json(&text).unwrap(), on);
+    let mut bad = on.to_json();
+    bad["refinement"] = serde_json::json!("wide");
+    let err = Config::from_json(&bad.to_string()).unwrap_err();
+    assert_eq!(err.field, "refinement");
+}
