@@ -240,7 +240,7 @@ impl<T: Float> Dmio<T> {
         disp: &Var<T>,
     ) -> Option<Var<T>> {
         let refinement = self.refinement.as_ref()?;
-        let guide = guide(&normalise(left), &normalise(right), &disp.value());
+        let guide = guide(&normalise(left), &normalise(right), disp.value());
         Some(refinement.forward(tape, disp, &Var::constant(guide)))
     }
 

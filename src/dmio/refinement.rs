@@ -2,9 +2,10 @@
 //! after the last upsampling, off in every preset (`Config::refinement = 0`). After StereoNet's
 //! edge-aware refinement (Khamis et al., ECCV 2018, §3.3) with StereoDRNet's photometric error
 //! as a second guide: a residual network at full resolution that sees the upsampled disparity,
-//! the left image and how badly the right image, warped by that disparity, matches it, and adds
-//! a correction. Its last convolution starts at zero, so an added refinement starts as the
-//! identity. State_dict prefix `refinement`.
+//! the left image and how badly the right image, warped by that disparity and by the lowest and
+//! highest disparity around it (the two sides of an edge), matches it, and adds a correction.
+//! Its last convolution starts at zero, so an added refinement starts as the identity.
+//! State_dict prefix `refinement`.
 
 use crate::autograd::{Tape, Var};
 use crate::layers::{Conv2d, ConvSpec, Entry, Init, Module};
@@ -13,8 +14,8 @@ use crate::tensor::{lit, Float, Tensor};
 /// The dilations of the residual blocks (StereoNet's: a receptive field of 37 pixels).
 pub const DILATIONS: [usize; 6] = [1, 2, 4, 8, 1, 1];
 
-/// Input channels: the disparity, the normalised left image (3), the photometric error (3).
-pub const INPUTS: usize = 7;
+/// Input channels: the disparity and the [`guide`].
+pub const INPUTS: usize = 1 + GUIDE;
 
 /// The disparity enters the network divided by this (full-resolution pixels), so that the
 /// inputs have like ranges.
@@ -25,7 +26,7 @@ const SLOPE: f64 = 0.2;
 
 /// `stem → 6 dilated residual blocks → head`, `channels` wide.
 pub struct Refinement<T: Float> {
-    /// `Conv(7 → C, 3×3, pad 1)` (`refinement.stem`).
+    /// `Conv(15 → C, 3×3, pad 1)` (`refinement.stem`).
     pub stem: Conv2d<T>,
     /// `Conv(C → C, 3×3, dilation d, pad d)` for `d` in [`DILATIONS`], each inside
     /// `x + LeakyReLU(conv(x))` (`refinement.blocks.<i>`).
@@ -58,7 +59,7 @@ impl<T: Float> Refinement<T> {
         }
     }
 
-    /// `disp [B, 1, H, W]` (full-resolution pixels) and the guide `[B, 6, H, W]` of
+    /// `disp [B, 1, H, W]` (full-resolution pixels) and the guide `[B, 14, H, W]` of
     /// [`guide`] → the refined disparity `disp + head(…)`, `[B, 1, H, W]`.
     pub fn forward(&self, tape: &Tape<T>, disp: &Var<T>, guide: &Var<T>) -> Var<T> {
         let scaled = disp.mul_scalar(lit(1.0 / DISPARITY_SCALE));
@@ -79,38 +80,93 @@ impl<T: Float> Module<T> for Refinement<T> {
     }
 }
 
-/// The refinement's guide `[B, 6, H, W]` from the normalised images `left`, `right`
-/// `[B, 3, H, W]` (spec §4: values in `[−1, 1]`) and a disparity `disp [B, 1, H, W]`: the left
-/// image, then `|left − right(x − d)|` per channel, the right image sampled linearly along its
-/// row; where `x − d` falls outside the right image the error is 0.
+/// The half-width of the window whose lowest and highest disparities are the two candidates of
+/// the guide (full-resolution pixels: about one 1/4-resolution cell on either side).
+pub const CANDIDATE_RADIUS: usize = 4;
+
+/// The candidates' offsets from the disparity enter the network divided by this.
+pub const OFFSET_SCALE: f64 = 4.0;
+
+/// Channels of the guide: the left image (3), the photometric error at the disparity and at
+/// its two candidates (3 each), the candidates' offsets (2).
+pub const GUIDE: usize = 14;
+
+/// The refinement's guide `[B, 14, H, W]` from the normalised images `left`, `right`
+/// `[B, 3, H, W]` (spec §4: values in `[−1, 1]`) and a disparity `disp [B, 1, H, W]`. Where the
+/// disparity is a blend across an edge, the true value is nearer one side; the guide offers the
+/// two sides as candidates, the lowest and highest disparity `lo`, `hi` within
+/// [`CANDIDATE_RADIUS`], and how well each matches. Channels: the left image (0–2), then the
+/// photometric error `|left − right(x − d′)|` per colour at `d′ = d` (3–5), `lo` (6–8) and `hi`
+/// (9–11), and `(lo − d)/4`, `(hi − d)/4` (12, 13). The right image is sampled linearly along its
+/// row; where `x − d′` falls outside it the error is 0.
 pub fn guide<T: Float>(left: &Tensor<T>, right: &Tensor<T>, disp: &Tensor<T>) -> Tensor<T> {
     let [b, c, h, w] = left.shape().try_into().expect("left is [B, 3, H, W]");
-    assert_eq!(right.shape(), left.shape(), "refine::guide: right image");
-    assert_eq!(disp.shape(), [b, 1, h, w], "refine::guide: disparity");
+    assert_eq!(c, 3, "refinement::guide: the images have 3 channels");
+    assert_eq!(
+        right.shape(),
+        left.shape(),
+        "refinement::guide: right image"
+    );
+    assert_eq!(disp.shape(), [b, 1, h, w], "refinement::guide: disparity");
+    let (lo, hi) = window_extremes(disp.data(), [b, h, w], CANDIDATE_RADIUS);
     let (l, r, d) = (left.data(), right.data(), disp.data());
-    Tensor::from_fn(&[b, 2 * c, h, w], |i| {
-        let (n, ch, y, x) = (
-            i / (2 * c * h * w),
-            (i / (h * w)) % (2 * c),
-            (i / w) % h,
-            i % w,
-        );
-        let pixel = |image: &[T], channel: usize, column: usize| {
-            image[((n * c + channel) * h + y) * w + column]
-        };
-        if ch < c {
-            return pixel(l, ch, x);
+    let offset: T = lit(1.0 / OFFSET_SCALE);
+    Tensor::from_fn(&[b, GUIDE, h, w], |i| {
+        let (n, ch, yx) = (i / (GUIDE * h * w), (i / (h * w)) % GUIDE, i % (h * w));
+        let at = n * h * w + yx;
+        let candidates = [d[at], lo[at], hi[at]];
+        match ch {
+            0..=2 => l[(n * c + ch) * h * w + yx],
+            3..=11 => {
+                let (candidate, channel) = ((ch - 3) / 3, (ch - 3) % 3);
+                let row = (n * c + channel) * h * w + yx - yx % w;
+                let error =
+                    |x: usize, d: T| photometric_error(&l[row..row + w], &r[row..row + w], x, d);
+                error(yx % w, candidates[candidate])
+            }
+            12 => (lo[at] - d[at]) * offset,
+            _ => (hi[at] - d[at]) * offset,
         }
-        let channel = ch - c;
-        let source = x as f64 - d[(n * h + y) * w + x].to_f64().unwrap_or(f64::NAN);
-        if !(source >= 0.0 && source <= (w - 1) as f64) {
-            return T::zero();
-        }
-        let left_column = (source.floor() as usize).min(w - 1);
-        let right_column = (left_column + 1).min(w - 1);
-        let frac: T = lit(source - left_column as f64);
-        let warped = pixel(r, channel, left_column) * (T::one() - frac)
-            + pixel(r, channel, right_column) * frac;
-        (pixel(l, channel, x) - warped).abs()
     })
+}
+
+/// `|left[x] − right(x − d)|` on one row, the right row sampled linearly; 0 where `x − d` lies
+/// outside it.
+fn photometric_error<T: Float>(left: &[T], right: &[T], x: usize, d: T) -> T {
+    let w = left.len();
+    let source = x as f64 - d.to_f64().unwrap_or(f64::NAN);
+    if !(source >= 0.0 && source <= (w - 1) as f64) {
+        return T::zero();
+    }
+    let below = (source.floor() as usize).min(w - 1);
+    let above = (below + 1).min(w - 1);
+    let frac: T = lit(source - below as f64);
+    let warped = right[below] * (T::one() - frac) + right[above] * frac;
+    (left[x] - warped).abs()
+}
+
+/// The lowest and highest value of each `(2r + 1)²` window (clipped at the borders) of the maps
+/// `values [B, H, W]` (flattened): along the rows, then along the columns.
+fn window_extremes<T: Float>(values: &[T], [b, h, w]: [usize; 3], r: usize) -> (Vec<T>, Vec<T>) {
+    let pass = |source: &[T], along_rows: bool, pick: fn(T, T) -> T| -> Vec<T> {
+        (0..b * h * w)
+            .map(|i| {
+                let (plane, y, x) = (i - i % (h * w), (i / w) % h, i % w);
+                let (centre, len) = if along_rows { (x, w) } else { (y, h) };
+                let index = |k: usize| match along_rows {
+                    true => plane + y * w + k,
+                    false => plane + k * w + x,
+                };
+                (centre.saturating_sub(r)..=(centre + r).min(len - 1))
+                    .map(|k| source[index(k)])
+                    .reduce(pick)
+                    .expect("a window holds its centre")
+            })
+            .collect()
+    };
+    let lowest = |a: T, b: T| if b < a { b } else { a };
+    let highest = |a: T, b: T| if b > a { b } else { a };
+    let lo = pass(&pass(values, true, lowest), false, lowest);
+    let hi = pass(&pass(values, true, highest), false, highest);
+    (lo, hi)
 }

@@ -17,9 +17,10 @@ fn image(h: usize, w: usize, f: impl Fn(usize, usize, usize) -> f64 + Sync) -> T
 }
 
 /// A right image that is the left one moved `d` whole pixels to the left (`right(x − d) =
-/// left(x)`): the error is exactly 0 where the match is in view, and also 0 (by definition)
-/// where `x − d < 0`; the first three channels are the left image. At the wrong sign of the
-/// disparity the error is not 0, so the test tells the directions apart.
+/// left(x)`), at a constant disparity (so both candidates are `d` too): every error channel is
+/// exactly 0 where the match is in view, and also 0 (by definition) where `x − d < 0`; the first
+/// three channels are the left image, the offsets 0. At the wrong sign of the disparity the
+/// error is not 0, so the test tells the directions apart.
 #[test]
 fn the_photometric_error_vanishes_at_the_true_integer_match() {
     let (h, w, d) = (3, 12, 4);
@@ -33,7 +34,7 @@ fn the_photometric_error_vanishes_at_the_true_integer_match() {
     });
     let disp = Tensor::full(&[1, 1, h, w], d as f64);
     let g = guide(&left, &right, &disp);
-    assert_eq!(g.shape(), [1, 6, h, w]);
+    assert_eq!(g.shape(), [1, 14, h, w]);
     assert_eq!(&g.data()[..3 * h * w], left.data());
     assert!(g.data()[3 * h * w..].iter().all(|&e| e == 0.0));
     let wrong = guide(&left, &right, &Tensor::full(&[1, 1, h, w], -(d as f64)));
@@ -50,7 +51,7 @@ fn the_photometric_error_interpolates_the_right_image_linearly() {
     let left = image(h, w, |c, _, x| slope(c) * x as f64 - 0.4);
     let right = image(h, w, |c, _, x| slope(c) * (x as f64 + d) - 0.4);
     let g = guide(&left, &right, &Tensor::full(&[1, 1, h, w], d));
-    for c in 0..3 {
+    for c in 0..11 {
         for y in 0..h {
             for x in 0..w {
                 let e = g.data()[((3 + c) * h + y) * w + x];
@@ -112,4 +113,45 @@ fn the_refinement_is_in_the_config_only_when_on() {
     bad["refinement"] = serde_json::json!("wide");
     let err = Config::from_json(&bad.to_string()).unwrap_err();
     assert_eq!(err.field, "refinement");
+}
+
+/// The candidates are the lowest and highest disparity within 4 pixels (clipped at the image's
+/// border), and each has its own error: on a pair whose true disparity steps from 3 to 7 at
+/// column 10, with the disparity map a ramp across the step (a blend, as upsampling makes it),
+/// a pixel near the step sees `lo = 3`, `hi = 7` and the error of the side it lies on is 0.
+#[test]
+fn the_candidates_are_the_window_extremes_and_the_side_that_matches_has_no_error() {
+    let (h, w) = (1, 24);
+    let truth = |x: usize| if x < 10 { 3.0 } else { 7.0 };
+    let mut r = rng(7);
+    let right = uniform::<f64>(&[1, 3, h, w], -1.0, 1.0, &mut r);
+    // left(x) = right(x − truth(x)), in view for x ≥ 7.
+    let left = image(h, w, |c, _, x| match x >= truth(x) as usize {
+        true => right.data()[c * w + x - truth(x) as usize],
+        false => 0.0,
+    });
+    let ramp = |x: usize| (3.0 + (x as f64 - 8.0).clamp(0.0, 4.0)).min(7.0);
+    let disp = Tensor::from_fn(&[1, 1, h, w], |x| ramp(x));
+    let g = guide(&left, &right, &disp);
+    let at = |ch: usize, x: usize| g.data()[ch * w + x];
+    for x in [9, 10, 11] {
+        assert_eq!(at(12, x), (3.0 - ramp(x)) / 4.0, "lo offset at {x}");
+        assert_eq!(at(13, x), (7.0 - ramp(x)) / 4.0, "hi offset at {x}");
+    }
+    // Column 9 is on the far side (3 px), 11 on the near side (7 px).
+    for c in 0..3 {
+        assert_eq!(at(6 + c, 9), 0.0, "lo error on the far side, colour {c}");
+        assert_eq!(at(9 + c, 11), 0.0, "hi error on the near side, colour {c}");
+    }
+    assert!(
+        (0..3).any(|c| at(9 + c, 9) > 0.05),
+        "hi does not match the far side"
+    );
+    assert!(
+        (0..3).any(|c| at(6 + c, 11) > 0.05),
+        "lo does not match the near side"
+    );
+    // Far from the step the window holds one value: both offsets 0.
+    assert_eq!((at(12, 2), at(13, 2)), (0.0, 0.0));
+    assert_eq!((at(12, 20), at(13, 20)), (0.0, 0.0));
 }

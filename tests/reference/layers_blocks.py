@@ -242,12 +242,12 @@ class MobileNetTrunk(nn.Module):
 
 
 class Refinement(nn.Module):
-    """stem 3x3 (7 -> C) -> six residual blocks `x + LeakyReLU_0.2(conv3x3_d(x))`, d = 1, 2, 4,
+    """stem 3x3 (15 -> C) -> six residual blocks `x + LeakyReLU_0.2(conv3x3_d(x))`, d = 1, 2, 4,
     8, 1, 1 -> head 3x3 (C -> 1), added to the disparity; the disparity enters divided by 32."""
 
     def __init__(self, channels):
         super().__init__()
-        self.stem = nn.Conv2d(7, channels, 3, padding=1)
+        self.stem = nn.Conv2d(15, channels, 3, padding=1)
         self.blocks = nn.ModuleList(
             nn.Conv2d(channels, channels, 3, padding=d, dilation=d) for d in (1, 2, 4, 8, 1, 1))
         self.head = nn.Conv2d(channels, 1, 3, padding=1)
@@ -319,7 +319,7 @@ CASES = [
     layer_case("mobilenet_ds_block", [any_(2, 4, 5, 5)], lambda: DepthwiseSeparable(4, 3, 1)),
     layer_case("mobilenet_ir_block_residual", [any_(2, 3, 4, 4)], lambda: InvertedResidual(3, 3, 1)),
     layer_case("mobilenet_ir_block_stride2", [any_(2, 3, 6, 6)], lambda: InvertedResidual(3, 4, 2)),
-    layer_case("disparity_refinement", [any_(2, 1, 10, 10), any_(2, 6, 10, 10)],
+    layer_case("disparity_refinement", [any_(2, 1, 10, 10), any_(2, 14, 10, 10)],
                lambda: Refinement(4)),
     # `trunk_case()` in blocks.rs (not in its `cases()`, see there), compared by layers_blocks.rs.
     layer_case("mobilenet_trunk", [any_(1, 3, 32, 32)],

@@ -122,7 +122,7 @@ pub fn cases<T: Float>() -> Vec<LayerCase<T>> {
         // the guide; 10×10 so that the dilation-8 block sees past the padding.
         layer_case(
             "disparity_refinement",
-            two(&[2, 1, 10, 10], &[2, 6, 10, 10]),
+            two(&[2, 1, 10, 10], &[2, 14, 10, 10]),
             |init| {
                 built(Refinement::<T>::new(init, 4), |m, tape, x| {
                     m.forward(tape, &x[0], &x[1])
