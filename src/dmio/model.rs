@@ -8,7 +8,7 @@ use super::context::{Context, ContextNetwork};
 use super::cost_volume::{CostAggregation, Volumes};
 use super::feature::{Descriptor, FeatureList, FeatureNetwork, Stem};
 use super::geometry::GeometryVolume;
-use super::refinement::{guide, Refinement};
+use super::refinement::{candidates, guide, Refinement};
 use super::update::UpdateBlock;
 use super::upsample::context_upsample;
 use crate::autograd::{Tape, Var};
@@ -240,8 +240,10 @@ impl<T: Float> Dmio<T> {
         disp: &Var<T>,
     ) -> Option<Var<T>> {
         let refinement = self.refinement.as_ref()?;
-        let guide = guide(&normalise(left), &normalise(right), disp.value());
-        Some(refinement.forward(tape, disp, &Var::constant(guide)))
+        let choices = candidates(disp.value());
+        let guide = guide(&normalise(left), &normalise(right), disp.value(), &choices);
+        let (guide, choices) = (Var::constant(guide), Var::constant(choices));
+        Some(refinement.forward(tape, disp, &guide, &choices))
     }
 
     /// One update at the disparity input `state` (data), with hidden states carried in `hidden`.

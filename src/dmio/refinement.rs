@@ -1,11 +1,14 @@
 //! Full-resolution disparity refinement: **not the paper's** (nor IGEV's), an optional module
 //! after the last upsampling, off in every preset (`Config::refinement = 0`). After StereoNet's
 //! edge-aware refinement (Khamis et al., ECCV 2018, §3.3) with StereoDRNet's photometric error
-//! as a second guide: a residual network at full resolution that sees the upsampled disparity,
-//! the left image and how badly the right image, warped by that disparity and by the lowest and
-//! highest disparity around it (the two sides of an edge), matches it, and adds a correction.
-//! Its last convolution starts at zero, so an added refinement starts as the identity.
-//! State_dict prefix `refinement`.
+//! as a second guide: a residual network at full resolution that sees the upsampled disparity
+//! `d`, the left image and how badly the right image, warped by `d` and by the lowest and
+//! highest disparity around it (`lo`, `hi`: the two sides of an edge that the upsampling
+//! blends), matches it. It answers with a slide between them, not a free correction: one value
+//! `t = tanh(head(…))` moves the answer from `d` towards `hi` (`t > 0`) or `lo` (`t < 0`), so it
+//! stays in `[lo, hi]` (where the best convex upsampling of the 1/4-resolution prediction lies)
+//! and only pixels with a choice to make, where `lo < hi`, teach it. Its last convolution starts
+//! at zero, so a new refinement is the identity. State_dict prefix `refinement`.
 
 use crate::autograd::{Tape, Var};
 use crate::layers::{Conv2d, ConvSpec, Entry, Init, Module};
@@ -31,7 +34,7 @@ pub struct Refinement<T: Float> {
     /// `Conv(C → C, 3×3, dilation d, pad d)` for `d` in [`DILATIONS`], each inside
     /// `x + LeakyReLU(conv(x))` (`refinement.blocks.<i>`).
     pub blocks: Vec<Conv2d<T>>,
-    /// `Conv(C → 1, 3×3, pad 1)`, zero-initialised: the correction in full-resolution pixels
+    /// `Conv(C → 1, 3×3, pad 1)`, zero-initialised: the slide `t` before its tanh
     /// (`refinement.head`).
     pub head: Conv2d<T>,
 }
@@ -59,16 +62,30 @@ impl<T: Float> Refinement<T> {
         }
     }
 
-    /// `disp [B, 1, H, W]` (full-resolution pixels) and the guide `[B, 14, H, W]` of
-    /// [`guide`] → the refined disparity `disp + head(…)`, `[B, 1, H, W]`.
-    pub fn forward(&self, tape: &Tape<T>, disp: &Var<T>, guide: &Var<T>) -> Var<T> {
+    /// `disp [B, 1, H, W]` (full-resolution pixels), the guide `[B, 14, H, W]` of [`guide`] and
+    /// the [`candidates`] `[B, 2, H, W]` → the refined disparity `d + t·(hi − d)` for `t ≥ 0`,
+    /// `d + t·(d − lo)` for `t < 0`, `[B, 1, H, W]`; written `d + t·(hi − lo)/2 +
+    /// |t|·((hi + lo)/2 − d)`, whose first term keeps a gradient at `t = 0`.
+    pub fn forward(
+        &self,
+        tape: &Tape<T>,
+        disp: &Var<T>,
+        guide: &Var<T>,
+        candidates: &Var<T>,
+    ) -> Var<T> {
         let scaled = disp.mul_scalar(lit(1.0 / DISPARITY_SCALE));
         let input = Var::concat(&[&scaled, guide], 1);
         let mut x = self.stem.forward(tape, &input).leaky_relu(lit(SLOPE));
         for block in &self.blocks {
             x = x.add(&block.forward(tape, &x).leaky_relu(lit(SLOPE)));
         }
-        disp.add(&self.head.forward(tape, &x))
+        let slide = self.head.forward(tape, &x).tanh();
+        let (lo, hi) = (candidates.narrow(1, 0, 1), candidates.narrow(1, 1, 1));
+        let half: T = lit(0.5);
+        let (span, middle) = (hi.sub(&lo).mul_scalar(half), hi.add(&lo).mul_scalar(half));
+        let size = slide.relu().add(&slide.neg().relu());
+        disp.add(&slide.mul(&span))
+            .add(&size.mul(&middle.sub(disp)))
     }
 }
 
@@ -91,24 +108,46 @@ pub const OFFSET_SCALE: f64 = 4.0;
 /// its two candidates (3 each), the candidates' offsets (2).
 pub const GUIDE: usize = 14;
 
+/// The candidates `[B, 2, H, W]` of a disparity `disp [B, 1, H, W]`: the lowest and the
+/// highest disparity `lo`, `hi` within [`CANDIDATE_RADIUS`] of each pixel. Where the disparity
+/// is a blend across an edge, the true value is nearer one of them.
+pub fn candidates<T: Float>(disp: &Tensor<T>) -> Tensor<T> {
+    let [b, _, h, w] = disp.shape().try_into().expect("disp is [B, 1, H, W]");
+    let (lo, hi) = window_extremes(disp.data(), [b, h, w], CANDIDATE_RADIUS);
+    Tensor::from_fn(&[b, 2, h, w], |i| {
+        let (n, k, yx) = (i / (2 * h * w), (i / (h * w)) % 2, i % (h * w));
+        [&lo, &hi][k][n * h * w + yx]
+    })
+}
+
 /// The refinement's guide `[B, 14, H, W]` from the normalised images `left`, `right`
-/// `[B, 3, H, W]` (spec §4: values in `[−1, 1]`) and a disparity `disp [B, 1, H, W]`. Where the
-/// disparity is a blend across an edge, the true value is nearer one side; the guide offers the
-/// two sides as candidates, the lowest and highest disparity `lo`, `hi` within
-/// [`CANDIDATE_RADIUS`], and how well each matches. Channels: the left image (0–2), then the
+/// `[B, 3, H, W]` (spec §4: values in `[−1, 1]`), a disparity `disp [B, 1, H, W]` and its
+/// [`candidates`]: how well each choice matches. Channels: the left image (0–2), then the
 /// photometric error `|left − right(x − d′)|` per colour at `d′ = d` (3–5), `lo` (6–8) and `hi`
 /// (9–11), and `(lo − d)/4`, `(hi − d)/4` (12, 13). The right image is sampled linearly along its
 /// row; where `x − d′` falls outside it the error is 0.
-pub fn guide<T: Float>(left: &Tensor<T>, right: &Tensor<T>, disp: &Tensor<T>) -> Tensor<T> {
+pub fn guide<T: Float>(
+    left: &Tensor<T>,
+    right: &Tensor<T>,
+    disp: &Tensor<T>,
+    candidates: &Tensor<T>,
+) -> Tensor<T> {
     let [b, c, h, w] = left.shape().try_into().expect("left is [B, 3, H, W]");
     assert_eq!(c, 3, "refinement::guide: the images have 3 channels");
-    assert_eq!(
-        right.shape(),
-        left.shape(),
-        "refinement::guide: right image"
-    );
+    assert_eq!(right.shape(), left.shape(), "refinement::guide: right");
     assert_eq!(disp.shape(), [b, 1, h, w], "refinement::guide: disparity");
-    let (lo, hi) = window_extremes(disp.data(), [b, h, w], CANDIDATE_RADIUS);
+    assert_eq!(
+        candidates.shape(),
+        [b, 2, h, w],
+        "refinement::guide: candidates"
+    );
+    let planes = candidates.data();
+    let (lo, hi): (Vec<T>, Vec<T>) = (0..b * h * w)
+        .map(|i| {
+            let (n, yx) = (i / (h * w), i % (h * w));
+            (planes[2 * n * h * w + yx], planes[(2 * n + 1) * h * w + yx])
+        })
+        .unzip();
     let (l, r, d) = (left.data(), right.data(), disp.data());
     let offset: T = lit(1.0 / OFFSET_SCALE);
     Tensor::from_fn(&[b, GUIDE, h, w], |i| {

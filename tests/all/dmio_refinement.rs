@@ -4,9 +4,11 @@
 //! differences and against torch as the layer case `disparity_refinement`
 //! (`tests/all/layers_blocks.rs`).
 
+use dmio::autograd::{Tape, Var};
 use dmio::dmio::config::Config;
 use dmio::dmio::model::Dmio;
-use dmio::dmio::refinement::guide;
+use dmio::dmio::refinement::{candidates, guide, Refinement};
+use dmio::layers::Init;
 use dmio::layers::Module;
 use dmio::tensor::random::{rng, uniform};
 use dmio::tensor::Tensor;
@@ -14,6 +16,11 @@ use dmio::tensor::Tensor;
 /// `[1, 3, h, w]` whose pixel `(c, y, x)` is `f(c, y, x)`.
 fn image(h: usize, w: usize, f: impl Fn(usize, usize, usize) -> f64 + Sync) -> Tensor<f64> {
     Tensor::from_fn(&[1, 3, h, w], |i| f(i / (h * w), (i / w) % h, i % w))
+}
+
+/// The guide of `disp` with its own candidates.
+fn guide_of(left: &Tensor<f64>, right: &Tensor<f64>, disp: &Tensor<f64>) -> Tensor<f64> {
+    guide(left, right, disp, &candidates(disp))
 }
 
 /// A right image that is the left one moved `d` whole pixels to the left (`right(x − d) =
@@ -33,11 +40,11 @@ fn the_photometric_error_vanishes_at_the_true_integer_match() {
         false => beyond.data()[(c * h + y) * w + x],
     });
     let disp = Tensor::full(&[1, 1, h, w], d as f64);
-    let g = guide(&left, &right, &disp);
+    let g = guide_of(&left, &right, &disp);
     assert_eq!(g.shape(), [1, 14, h, w]);
     assert_eq!(&g.data()[..3 * h * w], left.data());
     assert!(g.data()[3 * h * w..].iter().all(|&e| e == 0.0));
-    let wrong = guide(&left, &right, &Tensor::full(&[1, 1, h, w], -(d as f64)));
+    let wrong = guide_of(&left, &right, &Tensor::full(&[1, 1, h, w], -(d as f64)));
     assert!(wrong.data()[3 * h * w..].iter().any(|&e| e > 0.1));
 }
 
@@ -50,7 +57,7 @@ fn the_photometric_error_interpolates_the_right_image_linearly() {
     let slope = |c: usize| 0.1 + 0.05 * c as f64;
     let left = image(h, w, |c, _, x| slope(c) * x as f64 - 0.4);
     let right = image(h, w, |c, _, x| slope(c) * (x as f64 + d) - 0.4);
-    let g = guide(&left, &right, &Tensor::full(&[1, 1, h, w], d));
+    let g = guide_of(&left, &right, &Tensor::full(&[1, 1, h, w], d));
     for c in 0..11 {
         for y in 0..h {
             for x in 0..w {
@@ -60,7 +67,7 @@ fn the_photometric_error_interpolates_the_right_image_linearly() {
         }
     }
     // A wrong disparity leaves the error `slope · |Δd|` in view.
-    let g = guide(&left, &right, &Tensor::full(&[1, 1, h, w], d - 0.5));
+    let g = guide_of(&left, &right, &Tensor::full(&[1, 1, h, w], d - 0.5));
     let e = g.data()[(3 * h + 1) * w + 6];
     assert!((e - 0.5 * slope(0)).abs() < 1e-12, "{e}");
 }
@@ -132,7 +139,7 @@ fn the_candidates_are_the_window_extremes_and_the_side_that_matches_has_no_error
     });
     let ramp = |x: usize| (3.0 + (x as f64 - 8.0).clamp(0.0, 4.0)).min(7.0);
     let disp = Tensor::from_fn(&[1, 1, h, w], |x| ramp(x));
-    let g = guide(&left, &right, &disp);
+    let g = guide_of(&left, &right, &disp);
     let at = |ch: usize, x: usize| g.data()[ch * w + x];
     for x in [9, 10, 11] {
         assert_eq!(at(12, x), (3.0 - ramp(x)) / 4.0, "lo offset at {x}");
@@ -154,4 +161,36 @@ fn the_candidates_are_the_window_extremes_and_the_side_that_matches_has_no_error
     // Far from the step the window holds one value: both offsets 0.
     assert_eq!((at(12, 2), at(13, 2)), (0.0, 0.0));
     assert_eq!((at(12, 20), at(13, 20)), (0.0, 0.0));
+}
+
+/// The answer slides from the disparity towards one candidate: with the head's output fixed at
+/// `atanh(±0.5)` (its weight 0, its bias set), a refinement of any body answers
+/// `d + 0.5·(hi − d)` or `d − 0.5·(d − lo)` at every pixel, computed here from the inputs alone.
+#[test]
+fn the_answer_slides_between_the_candidates() {
+    let mut r = rng(9);
+    let shape = [1, 1, 6, 8];
+    let disp = uniform::<f64>(&shape, 10.0, 20.0, &mut r);
+    let lo = disp.map(|d| d - 3.0);
+    let hi = disp.map(|d| d + 1.5);
+    let pair = Tensor::from_fn(&[1, 2, 6, 8], |i| match i < 48 {
+        true => lo.data()[i],
+        false => hi.data()[i - 48],
+    });
+    let guide = uniform::<f64>(&[1, 14, 6, 8], -1.0, 1.0, &mut r);
+    let refinement = Refinement::<f64>::new(&Init::new(3), 8);
+    for (t, expected) in [(0.5, disp.map(|d| d + 0.75)), (-0.5, disp.map(|d| d - 1.5))] {
+        let bias = refinement.head.bias.as_ref().unwrap();
+        bias.set_value(Tensor::full(&[1], f64::atanh(t)));
+        let tape = Tape::inference();
+        let (d, g, c) = (
+            Var::constant(disp.clone()),
+            Var::constant(guide.clone()),
+            Var::constant(pair.clone()),
+        );
+        let out = refinement.forward(&tape, &d, &g, &c);
+        for (got, want) in out.value().data().iter().zip(expected.data()) {
+            assert!((got - want).abs() < 1e-12, "t = {t}: {got} against {want}");
+        }
+    }
 }

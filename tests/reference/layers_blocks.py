@@ -243,7 +243,8 @@ class MobileNetTrunk(nn.Module):
 
 class Refinement(nn.Module):
     """stem 3x3 (15 -> C) -> six residual blocks `x + LeakyReLU_0.2(conv3x3_d(x))`, d = 1, 2, 4,
-    8, 1, 1 -> head 3x3 (C -> 1), added to the disparity; the disparity enters divided by 32."""
+    8, 1, 1 -> head 3x3 (C -> 1): t = tanh(head) slides the disparity towards its higher (t > 0)
+    or lower (t < 0) candidate; the disparity enters divided by 32."""
 
     def __init__(self, channels):
         super().__init__()
@@ -252,11 +253,13 @@ class Refinement(nn.Module):
             nn.Conv2d(channels, channels, 3, padding=d, dilation=d) for d in (1, 2, 4, 8, 1, 1))
         self.head = nn.Conv2d(channels, 1, 3, padding=1)
 
-    def forward(self, disp, guide):
+    def forward(self, disp, guide, candidates):
         x = F.leaky_relu(self.stem(torch.cat([disp / 32.0, guide], 1)), 0.2)
         for block in self.blocks:
             x = x + F.leaky_relu(block(x), 0.2)
-        return disp + self.head(x)
+        t = torch.tanh(self.head(x))
+        lo, hi = candidates[:, 0:1], candidates[:, 1:2]
+        return disp + t * (hi - lo) * 0.5 + (F.relu(t) + F.relu(-t)) * ((hi + lo) * 0.5 - disp)
 
 
 def trunk_flat(m, x):
@@ -319,7 +322,7 @@ CASES = [
     layer_case("mobilenet_ds_block", [any_(2, 4, 5, 5)], lambda: DepthwiseSeparable(4, 3, 1)),
     layer_case("mobilenet_ir_block_residual", [any_(2, 3, 4, 4)], lambda: InvertedResidual(3, 3, 1)),
     layer_case("mobilenet_ir_block_stride2", [any_(2, 3, 6, 6)], lambda: InvertedResidual(3, 4, 2)),
-    layer_case("disparity_refinement", [any_(2, 1, 10, 10), any_(2, 14, 10, 10)],
+    layer_case("disparity_refinement", [any_(2, 1, 10, 10), any_(2, 14, 10, 10), any_(2, 2, 10, 10)],
                lambda: Refinement(4)),
     # `trunk_case()` in blocks.rs (not in its `cases()`, see there), compared by layers_blocks.rs.
     layer_case("mobilenet_trunk", [any_(1, 3, 32, 32)],

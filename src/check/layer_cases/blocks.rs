@@ -118,14 +118,18 @@ pub fn cases<T: Float>() -> Vec<LayerCase<T>> {
             let m = InvertedResidual::<T>::new(init, 3, 4, 2);
             built(m, |m, tape, x| m.forward(tape, &x[0]))
         }),
-        // The full-resolution refinement (ours, `dmio::refinement`), 4 wide: the disparity and
-        // the guide; 10×10 so that the dilation-8 block sees past the padding.
+        // The full-resolution refinement (ours, `dmio::refinement`), 4 wide: the disparity, the
+        // guide and the two candidates; 10×10 so that the dilation-8 block sees past the padding.
         layer_case(
             "disparity_refinement",
-            two(&[2, 1, 10, 10], &[2, 14, 10, 10]),
+            vec![
+                input(Domain::Any, &[2, 1, 10, 10]),
+                input(Domain::Any, &[2, 14, 10, 10]),
+                input(Domain::Any, &[2, 2, 10, 10]),
+            ],
             |init| {
                 built(Refinement::<T>::new(init, 4), |m, tape, x| {
-                    m.forward(tape, &x[0], &x[1])
+                    m.forward(tape, &x[0], &x[1], &x[2])
                 })
             },
         ),
