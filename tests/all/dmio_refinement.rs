@@ -138,7 +138,7 @@ fn the_candidates_are_the_window_extremes_and_the_side_that_matches_has_no_error
         false => 0.0,
     });
     let ramp = |x: usize| (3.0 + (x as f64 - 8.0).clamp(0.0, 4.0)).min(7.0);
-    let disp = Tensor::from_fn(&[1, 1, h, w], |x| ramp(x));
+    let disp = Tensor::from_fn(&[1, 1, h, w], ramp);
     let g = guide_of(&left, &right, &disp);
     let at = |ch: usize, x: usize| g.data()[ch * w + x];
     for x in [9, 10, 11] {
