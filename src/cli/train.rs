@@ -103,6 +103,10 @@ pub struct TrainCliArgs {
     /// With --init from a network without one, it is drawn from --seed.
     #[arg(long, value_name = "CHANNELS")]
     pub refinement: Option<usize>,
+    /// The refinement slides each disparity towards the lowest or highest disparity within this
+    /// many pixels (default 4); with --init it may differ from the file's.
+    #[arg(long, value_name = "PIXELS")]
+    pub refinement_radius: Option<usize>,
     /// Output folder (created; must not hold a run already).
     #[arg(long, required_unless_present = "resume")]
     pub out: Option<PathBuf>,
@@ -177,6 +181,7 @@ impl TrainCliArgs {
         a.context_batch_stats = self.context_batch_stats;
         a.matching_loss = self.matching_loss.unwrap_or(a.matching_loss);
         a.refinement = self.refinement.unwrap_or(a.refinement);
+        a.refinement_radius = self.refinement_radius.unwrap_or(a.refinement_radius);
         if a.seed == VALIDATION_SEED {
             return Err(CliError::input(format!(
                 "--seed {VALIDATION_SEED} is the validation scenes' seed"
@@ -212,6 +217,7 @@ impl TrainCliArgs {
             ("--context-batch-stats", self.context_batch_stats),
             ("--matching-loss", self.matching_loss.is_some()),
             ("--refinement", self.refinement.is_some()),
+            ("--refinement-radius", self.refinement_radius.is_some()),
         ];
         match given.iter().find(|(_, g)| *g) {
             Some((name, _)) => Err(CliError::input(format!(

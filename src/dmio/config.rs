@@ -4,6 +4,7 @@
 //! as JSON and is validated on load, naming the bad field.
 
 use super::bridge::{BridgeForm, Schedule};
+use super::refinement::DEFAULT_CANDIDATE_RADIUS;
 use std::fmt;
 
 /// How the update operator's output becomes the next disparity.
@@ -100,6 +101,10 @@ pub struct Config {
     /// Width of the full-resolution refinement after the last upsampling (`refinement::Refinement`;
     /// not the paper's, ours); 0, off, in every preset.
     pub refinement: usize,
+    /// Half-width in full-resolution pixels of the window whose lowest and highest disparities
+    /// the refinement slides between (`refinement::candidates`); 4
+    /// (`refinement::DEFAULT_CANDIDATE_RADIUS`) in every preset.
+    pub refinement_radius: usize,
 }
 
 /// A config that cannot be used: the field at fault and why.
@@ -160,6 +165,7 @@ impl Config {
                 time_hidden: 512,
             },
             refinement: 0,
+            refinement_radius: DEFAULT_CANDIDATE_RADIUS,
         }
     }
 
@@ -261,6 +267,7 @@ impl Config {
             ("widths.time_hidden", w.time_hidden),
             ("train_iters", self.train_iters),
             ("infer_iters", self.infer_iters),
+            ("refinement_radius", self.refinement_radius),
         ];
         if let Some((field, _)) = positive.iter().find(|(_, v)| *v == 0) {
             return Err(bad(field, "must be at least 1"));

@@ -3,6 +3,7 @@
 
 use super::bridge::{BridgeForm, Schedule};
 use super::config::{Config, ConfigError, TrainingMode, UpdateRule, Widths};
+use super::refinement::DEFAULT_CANDIDATE_RADIUS;
 use serde_json::{json, Map, Value};
 
 fn bad(field: &str, problem: impl Into<String>) -> ConfigError {
@@ -55,15 +56,19 @@ impl Config {
                 "time_hidden": w.time_hidden,
             },
         });
-        // Written only when on, so that a config without it reads (and writes) as it always did.
+        // Written only when on (or not the default), so that a config without them reads (and
+        // writes) as it always did.
         if self.refinement > 0 {
             value["refinement"] = json!(self.refinement);
+        }
+        if self.refinement_radius != DEFAULT_CANDIDATE_RADIUS {
+            value["refinement_radius"] = json!(self.refinement_radius);
         }
         value
     }
 
     /// Reads and validates a config written by [`Config::to_json`]. Every field is required but
-    /// `refinement`, which is absent when 0.
+    /// `refinement`, which is absent when 0, and `refinement_radius`, absent when 4.
     pub fn from_json(text: &str) -> Result<Self, ConfigError> {
         let value: Value =
             serde_json::from_str(text).map_err(|e| bad("config", format!("not JSON: {e}")))?;
@@ -128,6 +133,10 @@ impl Config {
             refinement: match top.map.contains_key("refinement") {
                 true => top.count("refinement")?,
                 false => 0,
+            },
+            refinement_radius: match top.map.contains_key("refinement_radius") {
+                true => top.count("refinement_radius")?,
+                false => DEFAULT_CANDIDATE_RADIUS,
             },
         };
         top.finish()?;

@@ -240,7 +240,7 @@ impl<T: Float> Dmio<T> {
         disp: &Var<T>,
     ) -> Option<Var<T>> {
         let refinement = self.refinement.as_ref()?;
-        let choices = candidates(disp.value());
+        let choices = candidates(disp.value(), self.config.refinement_radius);
         let guide = guide(&normalise(left), &normalise(right), disp.value(), &choices);
         let (guide, choices) = (Var::constant(guide), Var::constant(choices));
         Some(refinement.forward(tape, disp, &guide, &choices))

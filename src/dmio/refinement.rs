@@ -3,11 +3,12 @@
 //! edge-aware refinement (Khamis et al., ECCV 2018, §3.3) with StereoDRNet's photometric error
 //! as a second guide: a residual network at full resolution that sees the upsampled disparity
 //! `d`, the left image and how badly the right image, warped by `d` and by the lowest and
-//! highest disparity around it (`lo`, `hi`: the two sides of an edge that the upsampling
-//! blends), matches it. It answers with a slide between them, not a free correction: one value
-//! `t = tanh(head(…))` moves the answer from `d` towards `hi` (`t > 0`) or `lo` (`t < 0`), so it
-//! stays in `[lo, hi]` (where the best convex upsampling of the 1/4-resolution prediction lies)
-//! and only pixels with a choice to make, where `lo < hi`, teach it. Its last convolution starts
+//! highest disparity within a window around it (`lo`, `hi`, `Config::refinement_radius`: the
+//! two sides of an edge that the upsampling blends), matches it. It answers with a slide between
+//! them, not a free correction: one value `t = tanh(head(…))` moves the answer from `d` towards
+//! `hi` (`t > 0`) or `lo` (`t < 0`), so it stays in `[lo, hi]` (where the best convex upsampling
+//! of the 1/4-resolution prediction lies, for a window as wide as one cell on either side) and
+//! only pixels with a choice to make, where `lo < hi`, teach it. Its last convolution starts
 //! at zero, so a new refinement is the identity. State_dict prefix `refinement`.
 
 use crate::autograd::{Tape, Var};
@@ -97,9 +98,10 @@ impl<T: Float> Module<T> for Refinement<T> {
     }
 }
 
-/// The half-width of the window whose lowest and highest disparities are the two candidates of
-/// the guide (full-resolution pixels: about one 1/4-resolution cell on either side).
-pub const CANDIDATE_RADIUS: usize = 4;
+/// The default half-width of the window whose lowest and highest disparities are the two
+/// candidates of the guide (`Config::refinement_radius`; full-resolution pixels: about one
+/// 1/4-resolution cell on either side).
+pub const DEFAULT_CANDIDATE_RADIUS: usize = 4;
 
 /// The candidates' offsets from the disparity enter the network divided by this.
 pub const OFFSET_SCALE: f64 = 4.0;
@@ -109,11 +111,11 @@ pub const OFFSET_SCALE: f64 = 4.0;
 pub const GUIDE: usize = 14;
 
 /// The candidates `[B, 2, H, W]` of a disparity `disp [B, 1, H, W]`: the lowest and the
-/// highest disparity `lo`, `hi` within [`CANDIDATE_RADIUS`] of each pixel. Where the disparity
-/// is a blend across an edge, the true value is nearer one of them.
-pub fn candidates<T: Float>(disp: &Tensor<T>) -> Tensor<T> {
+/// highest disparity `lo`, `hi` within `radius` pixels of each pixel (the `(2·radius + 1)²`
+/// window). Where the disparity is a blend across an edge, the true value is nearer one of them.
+pub fn candidates<T: Float>(disp: &Tensor<T>, radius: usize) -> Tensor<T> {
     let [b, _, h, w] = disp.shape().try_into().expect("disp is [B, 1, H, W]");
-    let (lo, hi) = window_extremes(disp.data(), [b, h, w], CANDIDATE_RADIUS);
+    let (lo, hi) = window_extremes(disp.data(), [b, h, w], radius);
     Tensor::from_fn(&[b, 2, h, w], |i| {
         let (n, k, yx) = (i / (2 * h * w), (i / (h * w)) % 2, i % (h * w));
         [&lo, &hi][k][n * h * w + yx]

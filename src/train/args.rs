@@ -4,6 +4,7 @@
 use crate::data::texture::TextureParams;
 use crate::data::SceneParams;
 use crate::dmio::config::TrainingMode;
+use crate::dmio::refinement::DEFAULT_CANDIDATE_RADIUS;
 use serde_json::{json, Value};
 use std::path::PathBuf;
 
@@ -80,6 +81,9 @@ pub struct TrainArgs {
     /// 0, the default, leaves it out. With `init` from a network without one, it is drawn from
     /// `seed` and the file's weights fill the rest.
     pub refinement: usize,
+    /// Half-width of the refinement's candidate window (`Config::refinement_radius`; default 4).
+    /// With `init`, it may differ from the file's: the weights do not depend on it.
+    pub refinement_radius: usize,
 }
 
 /// The settings of the procedural scenes that a run may change (the rest are the defaults of
@@ -156,6 +160,7 @@ impl TrainArgs {
             context_batch_stats: false,
             matching_loss: 0.0,
             refinement: 0,
+            refinement_radius: DEFAULT_CANDIDATE_RADIUS,
         }
     }
 
@@ -216,6 +221,15 @@ impl TrainArgs {
                 "--matching-loss {weight}: must be a number of at least 0"
             ));
         }
+        if !(1..=32).contains(&self.refinement_radius) {
+            return Err(format!(
+                "--refinement-radius {}: must be 1 to 32",
+                self.refinement_radius
+            ));
+        }
+        if self.refinement == 0 && self.refinement_radius != DEFAULT_CANDIDATE_RADIUS {
+            return Err("--refinement-radius: needs --refinement (the network it widens)".into());
+        }
         Ok(())
     }
 
@@ -254,6 +268,7 @@ impl TrainArgs {
             "context_batch_stats": self.context_batch_stats,
             "matching_loss": self.matching_loss,
             "refinement": self.refinement,
+            "refinement_radius": self.refinement_radius,
         })
     }
 
@@ -348,6 +363,13 @@ impl TrainArgs {
                     .ok_or("training settings: `refinement` is not an unsigned integer")?
                     as usize,
                 None => 0,
+            },
+            refinement_radius: match value.get("refinement_radius") {
+                Some(v) => v
+                    .as_u64()
+                    .ok_or("training settings: `refinement_radius` is not an unsigned integer")?
+                    as usize,
+                None => DEFAULT_CANDIDATE_RADIUS,
             },
         })
     }

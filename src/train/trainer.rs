@@ -65,6 +65,7 @@ impl Trainer {
         }
         config.reproject = args.reproject.unwrap_or(config.reproject);
         config.refinement = args.refinement;
+        config.refinement_radius = args.refinement_radius;
         let net = match &args.init {
             Some(path) => {
                 let net = initial_weights(path, &config, args.seed)?;
@@ -201,12 +202,14 @@ impl Trainer {
 
 /// The weights of a fine-tuning stage: the model file at `path`, whose config must be `config`
 /// (the one the run's settings give), so that the stage trains the network it says it trains.
-/// The one difference allowed is a refinement that the file lacks: it is drawn from `seed`
-/// (as a seeded run draws it) and the file's weights fill the rest.
+/// Two differences are allowed: a refinement that the file lacks, drawn from `seed` (as a
+/// seeded run draws it) while the file's weights fill the rest, and the refinement's window
+/// (`refinement_radius`), which no weight depends on: the run's is used.
 fn initial_weights(path: &Path, config: &Config, seed: u64) -> Result<Dmio<f32>, TrainError> {
     let shown = path.display();
-    let net = Dmio::<f32>::load(path, None)
+    let mut net = Dmio::<f32>::load(path, None)
         .map_err(|e| TrainError::Settings(format!("--init: {}", e.0)))?;
+    net.config.refinement_radius = config.refinement_radius;
     let adds_refinement = net.config.refinement == 0 && config.refinement > 0;
     let without_refinement = Config {
         refinement: net.config.refinement,

@@ -20,7 +20,7 @@ fn image(h: usize, w: usize, f: impl Fn(usize, usize, usize) -> f64 + Sync) -> T
 
 /// The guide of `disp` with its own candidates.
 fn guide_of(left: &Tensor<f64>, right: &Tensor<f64>, disp: &Tensor<f64>) -> Tensor<f64> {
-    guide(left, right, disp, &candidates(disp))
+    guide(left, right, disp, &candidates(disp, 4))
 }
 
 /// A right image that is the left one moved `d` whole pixels to the left (`right(x − d) =
@@ -120,6 +120,57 @@ fn the_refinement_is_in_the_config_only_when_on() {
     bad["refinement"] = serde_json::json!("wide");
     let err = Config::from_json(&bad.to_string()).unwrap_err();
     assert_eq!(err.field, "refinement");
+}
+
+/// The candidate window is in the config only when it is not the default 4 (so every file
+/// written before it existed reads as a window of 4), reads back, and cannot be empty.
+#[test]
+fn the_candidate_window_is_in_the_config_only_when_not_the_default() {
+    let on = Config {
+        refinement: 16,
+        ..Config::tiny()
+    };
+    assert_eq!(on.refinement_radius, 4);
+    assert!(on.to_json().get("refinement_radius").is_none());
+    let wide = Config {
+        refinement_radius: 8,
+        ..on
+    };
+    let text = wide.to_json().to_string();
+    assert!(text.contains("\"refinement_radius\":8"), "{text}");
+    assert_eq!(Config::from_json(&text).unwrap(), wide);
+    let mut bad = wide.to_json();
+    bad["refinement_radius"] = serde_json::json!(0);
+    let err = Config::from_json(&bad.to_string()).unwrap_err();
+    assert_eq!(err.field, "refinement_radius");
+}
+
+/// The candidates are the extremes of the `(2r + 1)²` window: on a map that is 1 but for one
+/// peak of 9 and one pit of 0, `hi` is 9 exactly where the peak is within `r` pixels in both
+/// directions (Chebyshev distance at most `r`) and `lo` is 0 exactly near the pit, for the
+/// default radius and a wider one.
+#[test]
+fn the_candidates_come_from_a_window_of_the_given_radius() {
+    let (h, w) = (30, 40);
+    let (peak, pit) = ((12, 15), (20, 33));
+    let disp = Tensor::<f64>::from_fn(&[1, 1, h, w], |i| match (i / w, i % w) {
+        yx if yx == peak => 9.0,
+        yx if yx == pit => 0.0,
+        _ => 1.0,
+    });
+    let near = |(y, x): (usize, usize), (py, px): (usize, usize), r: usize| {
+        y.abs_diff(py) <= r && x.abs_diff(px) <= r
+    };
+    for r in [4, 8] {
+        let pair = candidates(&disp, r);
+        for i in 0..h * w {
+            let yx = (i / w, i % w);
+            let lo = if near(yx, pit, r) { 0.0 } else { 1.0 };
+            let hi = if near(yx, peak, r) { 9.0 } else { 1.0 };
+            assert_eq!(pair.data()[i], lo, "lo at {yx:?}, r = {r}");
+            assert_eq!(pair.data()[h * w + i], hi, "hi at {yx:?}, r = {r}");
+        }
+    }
 }
 
 /// The candidates are the lowest and highest disparity within 4 pixels (clipped at the image's

@@ -328,6 +328,7 @@ fn a_fine_tuning_stage_starts_from_the_given_weights() {
     fields.remove("context_batch_stats");
     fields.remove("matching_loss");
     fields.remove("refinement");
+    fields.remove("refinement_radius");
     fields.remove("freeze_statistics");
     assert_eq!(TrainArgs::from_json(&old).unwrap(), args());
 }
@@ -336,7 +337,8 @@ fn a_fine_tuning_stage_starts_from_the_given_weights() {
 /// refinement starts as a seeded run of the stage's seed starts it (bit for bit); with the rest
 /// frozen and `freeze_statistics`, training moves the refinement alone, running statistics
 /// included; the run resumes with it, and its model file says so. A file whose refinement
-/// differs from the settings' is refused; `freeze_statistics` without `freeze` too.
+/// differs from the settings' is refused; `freeze_statistics` without `freeze` too. Its window
+/// (`refinement_radius`) may differ from the file's, and needs a refinement.
 #[test]
 fn a_stage_can_add_a_refinement_to_a_trained_network() {
     use dmio::dmio::model::Dmio;
@@ -405,6 +407,18 @@ fn a_stage_can_add_a_refinement_to_a_trained_network() {
     let saved = Dmio::<f32>::load(stage_dir.path().join("model.safetensors"), None).unwrap();
     assert_eq!(saved.config.refinement, 8);
 
+    // The refinement's window may change from the file's: no weight depends on it.
+    let widened = Trainer::new(TrainArgs {
+        init: Some(stage_dir.path().join("model.safetensors")),
+        refinement: 8,
+        refinement_radius: 8,
+        freeze: Vec::new(),
+        ..args()
+    })
+    .unwrap();
+    assert_eq!(widened.net.config.refinement_radius, 8);
+    assert!(bits_of(&widened.net) == bits_of(&saved));
+
     let wider = TrainArgs {
         init: Some(stage_dir.path().join("model.safetensors")),
         refinement: 16,
@@ -415,6 +429,14 @@ fn a_stage_can_add_a_refinement_to_a_trained_network() {
         .err()
         .expect("a refinement that differs");
     assert!(err.to_string().contains("config differs"), "{err}");
+    let without_refinement = TrainArgs {
+        refinement_radius: 8,
+        ..args()
+    };
+    let err = Trainer::new(without_refinement)
+        .err()
+        .expect("a window without a refinement");
+    assert!(err.to_string().contains("--refinement-radius"), "{err}");
     let nothing_frozen = TrainArgs {
         freeze_statistics: true,
         ..args()
