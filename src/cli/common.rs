@@ -4,6 +4,7 @@
 use crate::dmio::bundled::bundled_file;
 use crate::dmio::config::Config;
 use crate::dmio::model::Dmio;
+use crate::dmio::refinement::MAX_PASSES;
 use crate::eval::downscale::box_downscale;
 use crate::io::{check_output_path, read_image, IoError};
 use crate::layers::checkpoint::load_checkpoint_file;
@@ -98,6 +99,10 @@ pub struct ModelArgs {
     /// 1/4-resolution features for small structures. 1 to 4.
     #[arg(long, value_name = "U", default_value_t = 1)]
     pub upscale: usize,
+    /// Run the network's refinement this many times, each pass on the previous one's answer,
+    /// 1 to 8 (default: the config's). Needs a network with a refinement.
+    #[arg(long, value_name = "P")]
+    pub refinement_passes: Option<usize>,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -117,14 +122,16 @@ pub struct Model {
 pub const MAX_UPSCALE: usize = 4;
 
 /// Fields of a config that do not change the network a checkpoint holds: the preset's name, the
-/// training-only settings and the run-time defaults (`--iters`, `--max-disp` override those).
-const RUNTIME_FIELDS: [&str; 6] = [
+/// training-only settings and the run-time defaults (`--iters`, `--max-disp`,
+/// `--refinement-passes` override those).
+const RUNTIME_FIELDS: [&str; 7] = [
     "preset",
     "train_iters",
     "infer_iters",
     "max_disp",
     "training",
     "reproject",
+    "refinement_passes",
 ];
 
 /// The first field (dotted path) where two config JSON objects differ, with both values.
@@ -164,7 +171,8 @@ fn shorten(message: &str, n: usize) -> String {
 }
 
 impl ModelArgs {
-    /// Checks the options that need no file: `--iters` range, `--max-disp`, the preset name.
+    /// Checks the options that need no file: `--iters` range, `--max-disp`, `--upscale`,
+    /// `--refinement-passes`, the preset name.
     /// Run before anything is read, so a bad option fails at once.
     pub fn check(&self) -> Result<(), CliError> {
         if let Some(n) = self.iters {
@@ -183,6 +191,13 @@ impl ModelArgs {
                 self.upscale
             )));
         }
+        if let Some(p) = self.refinement_passes {
+            if !(1..=MAX_PASSES).contains(&p) {
+                return Err(CliError::input(format!(
+                    "--refinement-passes {p}: must be between 1 and {MAX_PASSES}"
+                )));
+            }
+        }
         if let Some(p) = &self.preset {
             Config::preset(p)
                 .map_err(|e| CliError::input(format!("--preset {p}: {}", e.problem)))?;
@@ -192,7 +207,8 @@ impl ModelArgs {
 
     /// The config the checkpoint is run with: the file's own (checked against `--preset` if
     /// given), or the preset's for a bare state_dict; `--max-disp` applied (times `--upscale`:
-    /// the network sees disparities enlarged with the pair); validated.
+    /// the network sees disparities enlarged with the pair) and `--refinement-passes`;
+    /// validated.
     pub fn config(&self) -> Result<Config, CliError> {
         self.config_of(&self.open()?)
     }
@@ -243,6 +259,14 @@ impl ModelArgs {
             config.max_disp = m;
         }
         config.max_disp *= self.upscale;
+        if let Some(passes) = self.refinement_passes {
+            if config.refinement == 0 {
+                return Err(CliError::input(format!(
+                    "--refinement-passes {passes}: {shown} has no refinement to repeat"
+                )));
+            }
+            config.refinement_passes = passes;
+        }
         config
             .validate()
             .map_err(|e| CliError::input(format!("{shown}: {e}")))?;

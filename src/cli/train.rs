@@ -107,6 +107,10 @@ pub struct TrainCliArgs {
     /// many pixels (default 4); with --init it may differ from the file's.
     #[arg(long, value_name = "PIXELS")]
     pub refinement_radius: Option<usize>,
+    /// Run the refinement this many times, each pass on the previous one's answer (default 1,
+    /// at most 8); with --init it may differ from the file's.
+    #[arg(long, value_name = "P")]
+    pub refinement_passes: Option<usize>,
     /// Output folder (created; must not hold a run already).
     #[arg(long, required_unless_present = "resume")]
     pub out: Option<PathBuf>,
@@ -182,6 +186,7 @@ impl TrainCliArgs {
         a.matching_loss = self.matching_loss.unwrap_or(a.matching_loss);
         a.refinement = self.refinement.unwrap_or(a.refinement);
         a.refinement_radius = self.refinement_radius.unwrap_or(a.refinement_radius);
+        a.refinement_passes = self.refinement_passes.unwrap_or(a.refinement_passes);
         if a.seed == VALIDATION_SEED {
             return Err(CliError::input(format!(
                 "--seed {VALIDATION_SEED} is the validation scenes' seed"
@@ -218,6 +223,7 @@ impl TrainCliArgs {
             ("--matching-loss", self.matching_loss.is_some()),
             ("--refinement", self.refinement.is_some()),
             ("--refinement-radius", self.refinement_radius.is_some()),
+            ("--refinement-passes", self.refinement_passes.is_some()),
         ];
         match given.iter().find(|(_, g)| *g) {
             Some((name, _)) => Err(CliError::input(format!(

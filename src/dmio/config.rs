@@ -4,7 +4,7 @@
 //! as JSON and is validated on load, naming the bad field.
 
 use super::bridge::{BridgeForm, Schedule};
-use super::refinement::DEFAULT_CANDIDATE_RADIUS;
+use super::refinement::{DEFAULT_CANDIDATE_RADIUS, DEFAULT_PASSES};
 use std::fmt;
 
 /// How the update operator's output becomes the next disparity.
@@ -105,6 +105,10 @@ pub struct Config {
     /// the refinement slides between (`refinement::candidates`); 4
     /// (`refinement::DEFAULT_CANDIDATE_RADIUS`) in every preset.
     pub refinement_radius: usize,
+    /// How many times the refinement runs, each pass on the previous one's answer with its
+    /// candidates drawn afresh around it (`refinement::Refinement::forward`); 1
+    /// (`refinement::DEFAULT_PASSES`) in every preset.
+    pub refinement_passes: usize,
 }
 
 /// A config that cannot be used: the field at fault and why.
@@ -166,6 +170,7 @@ impl Config {
             },
             refinement: 0,
             refinement_radius: DEFAULT_CANDIDATE_RADIUS,
+            refinement_passes: DEFAULT_PASSES,
         }
     }
 
@@ -268,6 +273,7 @@ impl Config {
             ("train_iters", self.train_iters),
             ("infer_iters", self.infer_iters),
             ("refinement_radius", self.refinement_radius),
+            ("refinement_passes", self.refinement_passes),
         ];
         if let Some((field, _)) = positive.iter().find(|(_, v)| *v == 0) {
             return Err(bad(field, "must be at least 1"));

@@ -3,7 +3,7 @@
 
 use super::bridge::{BridgeForm, Schedule};
 use super::config::{Config, ConfigError, TrainingMode, UpdateRule, Widths};
-use super::refinement::DEFAULT_CANDIDATE_RADIUS;
+use super::refinement::{DEFAULT_CANDIDATE_RADIUS, DEFAULT_PASSES};
 use serde_json::{json, Map, Value};
 
 fn bad(field: &str, problem: impl Into<String>) -> ConfigError {
@@ -64,11 +64,15 @@ impl Config {
         if self.refinement_radius != DEFAULT_CANDIDATE_RADIUS {
             value["refinement_radius"] = json!(self.refinement_radius);
         }
+        if self.refinement_passes != DEFAULT_PASSES {
+            value["refinement_passes"] = json!(self.refinement_passes);
+        }
         value
     }
 
     /// Reads and validates a config written by [`Config::to_json`]. Every field is required but
-    /// `refinement`, which is absent when 0, and `refinement_radius`, absent when 4.
+    /// `refinement`, which is absent when 0, `refinement_radius`, absent when 4, and
+    /// `refinement_passes`, absent when 1.
     pub fn from_json(text: &str) -> Result<Self, ConfigError> {
         let value: Value =
             serde_json::from_str(text).map_err(|e| bad("config", format!("not JSON: {e}")))?;
@@ -137,6 +141,10 @@ impl Config {
             refinement_radius: match top.map.contains_key("refinement_radius") {
                 true => top.count("refinement_radius")?,
                 false => DEFAULT_CANDIDATE_RADIUS,
+            },
+            refinement_passes: match top.map.contains_key("refinement_passes") {
+                true => top.count("refinement_passes")?,
+                false => DEFAULT_PASSES,
             },
         };
         top.finish()?;

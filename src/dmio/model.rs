@@ -231,7 +231,9 @@ impl<T: Float> Dmio<T> {
     }
 
     /// The refinement of a full-resolution disparity `disp [B, 1, H, W]` of the images `left`,
-    /// `right` (in `[0, 255]`), or `None` for a network without one.
+    /// `right` (in `[0, 255]`), or `None` for a network without one: `config.refinement_passes`
+    /// passes, each on the previous one's answer, with its candidates and guide drawn afresh
+    /// from that answer's value (constants, as for the first).
     fn refine_full(
         &self,
         tape: &Tape<T>,
@@ -240,10 +242,15 @@ impl<T: Float> Dmio<T> {
         disp: &Var<T>,
     ) -> Option<Var<T>> {
         let refinement = self.refinement.as_ref()?;
-        let choices = candidates(disp.value(), self.config.refinement_radius);
-        let guide = guide(&normalise(left), &normalise(right), disp.value(), &choices);
-        let (guide, choices) = (Var::constant(guide), Var::constant(choices));
-        Some(refinement.forward(tape, disp, &guide, &choices))
+        let (left, right) = (normalise(left), normalise(right));
+        let mut answer = disp.clone();
+        for _ in 0..self.config.refinement_passes {
+            let choices = candidates(answer.value(), self.config.refinement_radius);
+            let guide = guide(&left, &right, answer.value(), &choices);
+            let (guide, choices) = (Var::constant(guide), Var::constant(choices));
+            answer = refinement.forward(tape, &answer, &guide, &choices);
+        }
+        Some(answer)
     }
 
     /// One update at the disparity input `state` (data), with hidden states carried in `hidden`.

@@ -9,7 +9,10 @@
 //! `hi` (`t > 0`) or `lo` (`t < 0`), so it stays in `[lo, hi]` (where the best convex upsampling
 //! of the 1/4-resolution prediction lies, for a window as wide as one cell on either side) and
 //! only pixels with a choice to make, where `lo < hi`, teach it. Its last convolution starts
-//! at zero, so a new refinement is the identity. State_dict prefix `refinement`.
+//! at zero, so a new refinement is the identity. It may run more than once
+//! (`Config::refinement_passes`): each pass slides the previous one's answer within a window
+//! drawn afresh around it, so an edge can move farther than one window. State_dict prefix
+//! `refinement`.
 
 use crate::autograd::{Tape, Var};
 use crate::layers::{Conv2d, ConvSpec, Entry, Init, Module};
@@ -102,6 +105,12 @@ impl<T: Float> Module<T> for Refinement<T> {
 /// candidates of the guide (`Config::refinement_radius`; full-resolution pixels: about one
 /// 1/4-resolution cell on either side).
 pub const DEFAULT_CANDIDATE_RADIUS: usize = 4;
+
+/// The default number of refinement passes (`Config::refinement_passes`).
+pub const DEFAULT_PASSES: usize = 1;
+
+/// The most refinement passes that `dmio train`, `infer` and `eval` accept.
+pub const MAX_PASSES: usize = 8;
 
 /// The candidates' offsets from the disparity enter the network divided by this.
 pub const OFFSET_SCALE: f64 = 4.0;

@@ -4,7 +4,7 @@
 use crate::data::texture::TextureParams;
 use crate::data::SceneParams;
 use crate::dmio::config::TrainingMode;
-use crate::dmio::refinement::DEFAULT_CANDIDATE_RADIUS;
+use crate::dmio::refinement::{DEFAULT_CANDIDATE_RADIUS, DEFAULT_PASSES, MAX_PASSES};
 use serde_json::{json, Value};
 use std::path::PathBuf;
 
@@ -84,6 +84,9 @@ pub struct TrainArgs {
     /// Half-width of the refinement's candidate window (`Config::refinement_radius`; default 4).
     /// With `init`, it may differ from the file's: the weights do not depend on it.
     pub refinement_radius: usize,
+    /// Refinement passes (`Config::refinement_passes`; default 1), each on the previous one's
+    /// answer. With `init`, it may differ from the file's: the weights do not depend on it.
+    pub refinement_passes: usize,
 }
 
 /// The settings of the procedural scenes that a run may change (the rest are the defaults of
@@ -161,6 +164,7 @@ impl TrainArgs {
             matching_loss: 0.0,
             refinement: 0,
             refinement_radius: DEFAULT_CANDIDATE_RADIUS,
+            refinement_passes: DEFAULT_PASSES,
         }
     }
 
@@ -230,6 +234,15 @@ impl TrainArgs {
         if self.refinement == 0 && self.refinement_radius != DEFAULT_CANDIDATE_RADIUS {
             return Err("--refinement-radius: needs --refinement (the network it widens)".into());
         }
+        if !(1..=MAX_PASSES).contains(&self.refinement_passes) {
+            return Err(format!(
+                "--refinement-passes {}: must be 1 to {MAX_PASSES}",
+                self.refinement_passes
+            ));
+        }
+        if self.refinement == 0 && self.refinement_passes != DEFAULT_PASSES {
+            return Err("--refinement-passes: needs --refinement (the network it repeats)".into());
+        }
         Ok(())
     }
 
@@ -269,6 +282,7 @@ impl TrainArgs {
             "matching_loss": self.matching_loss,
             "refinement": self.refinement,
             "refinement_radius": self.refinement_radius,
+            "refinement_passes": self.refinement_passes,
         })
     }
 
@@ -370,6 +384,13 @@ impl TrainArgs {
                     .ok_or("training settings: `refinement_radius` is not an unsigned integer")?
                     as usize,
                 None => DEFAULT_CANDIDATE_RADIUS,
+            },
+            refinement_passes: match value.get("refinement_passes") {
+                Some(v) => v
+                    .as_u64()
+                    .ok_or("training settings: `refinement_passes` is not an unsigned integer")?
+                    as usize,
+                None => DEFAULT_PASSES,
             },
         })
     }

@@ -66,6 +66,7 @@ impl Trainer {
         config.reproject = args.reproject.unwrap_or(config.reproject);
         config.refinement = args.refinement;
         config.refinement_radius = args.refinement_radius;
+        config.refinement_passes = args.refinement_passes;
         let net = match &args.init {
             Some(path) => {
                 let net = initial_weights(path, &config, args.seed)?;
@@ -204,12 +205,14 @@ impl Trainer {
 /// (the one the run's settings give), so that the stage trains the network it says it trains.
 /// Two differences are allowed: a refinement that the file lacks, drawn from `seed` (as a
 /// seeded run draws it) while the file's weights fill the rest, and the refinement's window
-/// (`refinement_radius`), which no weight depends on: the run's is used.
+/// and passes (`refinement_radius`, `refinement_passes`), which no weight depends on: the run's
+/// are used.
 fn initial_weights(path: &Path, config: &Config, seed: u64) -> Result<Dmio<f32>, TrainError> {
     let shown = path.display();
     let mut net = Dmio::<f32>::load(path, None)
         .map_err(|e| TrainError::Settings(format!("--init: {}", e.0)))?;
     net.config.refinement_radius = config.refinement_radius;
+    net.config.refinement_passes = config.refinement_passes;
     let adds_refinement = net.config.refinement == 0 && config.refinement > 0;
     let without_refinement = Config {
         refinement: net.config.refinement,

@@ -454,3 +454,23 @@ fn bad_upscale_factors() {
         );
     }
 }
+
+#[test]
+fn bad_refinement_passes() {
+    let c = Case::new();
+    for p in ["0", "9"] {
+        c.fails(
+            &infer("@l.png", "@r.png", &["--refinement-passes", p]),
+            &[&format!("--refinement-passes {p}: must be between 1 and 8")],
+        );
+    }
+    // The case's checkpoint is the tiny preset, which has no refinement.
+    c.fails(
+        &eval("@gt.pfm", &["--refinement-passes", "2"]),
+        &[
+            "w.safetensors",
+            "--refinement-passes 2: ",
+            "has no refinement to repeat",
+        ],
+    );
+}

@@ -224,6 +224,68 @@ fn upscale_runs_the_network_on_the_doubled_pair_and_halves_its_answer() {
     );
 }
 
+/// `--refinement-passes P` runs the network as its config with `refinement_passes = P` runs
+/// it, bit for bit: the binary's answer for a checkpoint that says one pass, with the option,
+/// equals `Dmio::infer` of the config that says two, and not that of one pass.
+#[test]
+fn refinement_passes_override_the_config() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n);
+    let (l, r) = integer_pair(32, 64, 23);
+    save_rgb(&l, &p("l.png"));
+    save_rgb(&r, &p("r.png"));
+    let config = |passes| Config {
+        refinement: 8,
+        refinement_passes: passes,
+        ..Config::tiny()
+    };
+    let nets = [1, 2].map(|passes| Dmio::<f32>::new(config(passes), 4));
+    let mut draw = rng(24);
+    let head = uniform::<f32>(&[1, 8, 3, 3], -0.05, 0.05, &mut draw);
+    for net in &nets {
+        net.refinement
+            .as_ref()
+            .unwrap()
+            .head
+            .weight
+            .set_value(head.clone());
+        net.set_training(false);
+    }
+    nets[0].save(p("w.safetensors")).unwrap();
+    let file = |n: &str| p(n).to_string_lossy().into_owned();
+    let run = |extra: &[&str], out: &str| {
+        let (l_png, r_png, w, d) = (
+            file("l.png"),
+            file("r.png"),
+            file("w.safetensors"),
+            file(out),
+        );
+        let common = [
+            "infer",
+            "--left",
+            &l_png,
+            "--right",
+            &r_png,
+            "--weights",
+            &w,
+        ];
+        ok(&dmio(
+            &[
+                &common[..],
+                &["--iters", "2", "--out", &d, "--quiet"],
+                extra,
+            ]
+            .concat(),
+        ));
+        read_pfm(&p(out))
+    };
+    let twice = run(&["--refinement-passes", "2"], "twice.pfm");
+    let once = run(&[], "once.pfm");
+    assert_eq!(bits(&twice), bits(&nets[1].infer(&l, &r, 2)));
+    assert_eq!(bits(&once), bits(&nets[0].infer(&l, &r, 2)));
+    assert_ne!(bits(&once), bits(&twice));
+}
+
 #[test]
 fn binary_writes_the_prediction_in_every_format() {
     let dir = tempfile::tempdir().unwrap();

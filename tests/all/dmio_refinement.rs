@@ -6,7 +6,7 @@
 
 use dmio::autograd::{Tape, Var};
 use dmio::dmio::config::Config;
-use dmio::dmio::model::Dmio;
+use dmio::dmio::model::{normalise, Dmio};
 use dmio::dmio::refinement::{candidates, guide, Refinement};
 use dmio::layers::Init;
 use dmio::layers::Module;
@@ -143,6 +143,84 @@ fn the_candidate_window_is_in_the_config_only_when_not_the_default() {
     bad["refinement_radius"] = serde_json::json!(0);
     let err = Config::from_json(&bad.to_string()).unwrap_err();
     assert_eq!(err.field, "refinement_radius");
+}
+
+/// The passes are in the config only when not the default 1, read back, and cannot be 0.
+#[test]
+fn the_passes_are_in_the_config_only_when_not_the_default() {
+    let on = Config {
+        refinement: 16,
+        ..Config::tiny()
+    };
+    assert_eq!(on.refinement_passes, 1);
+    assert!(on.to_json().get("refinement_passes").is_none());
+    let repeated = Config {
+        refinement_passes: 3,
+        ..on
+    };
+    let text = repeated.to_json().to_string();
+    assert!(text.contains("\"refinement_passes\":3"), "{text}");
+    assert_eq!(Config::from_json(&text).unwrap(), repeated);
+    let mut bad = repeated.to_json();
+    bad["refinement_passes"] = serde_json::json!(0);
+    let err = Config::from_json(&bad.to_string()).unwrap_err();
+    assert_eq!(err.field, "refinement_passes");
+}
+
+/// Two passes are the refinement applied to its own answer, with candidates and guide drawn
+/// afresh from it: a network whose refinement head is random answers with passes = 2 as the
+/// same refinement, applied twice by hand (through the public `candidates`, `guide` and
+/// `Refinement::forward`) to the answer of the network whose head is zero (the identity, so
+/// its answer is the unrefined upsampling), does; and differently from one pass.
+#[test]
+fn two_passes_refine_the_first_pass_answer() {
+    let config = |passes| Config {
+        refinement: 8,
+        refinement_radius: 3,
+        refinement_passes: passes,
+        ..Config::tiny()
+    };
+    let mut r = rng(9);
+    let (h, w) = (64, 96);
+    let left = uniform::<f64>(&[1, 3, h, w], 0.0, 255.0, &mut r);
+    let right = uniform::<f64>(&[1, 3, h, w], 0.0, 255.0, &mut r);
+    let unrefined = {
+        let net = Dmio::<f64>::new(config(1), 4);
+        net.set_training(false);
+        net.infer(&left, &right, 2)
+    };
+    let nets: Vec<Dmio<f64>> = [1, 2].map(|p| Dmio::<f64>::new(config(p), 4)).into();
+    let head = uniform::<f64>(&[1, 8, 3, 3], -0.05, 0.05, &mut r);
+    for net in &nets {
+        let refinement = net.refinement.as_ref().unwrap();
+        refinement.head.weight.set_value(head.clone());
+        net.set_training(false);
+    }
+    let by_hand = |disp: &Tensor<f64>| {
+        let tape = Tape::new();
+        let refinement = nets[0].refinement.as_ref().unwrap();
+        let choices = candidates(disp, 3);
+        let (l, rt) = (normalise(&left), normalise(&right));
+        let g = guide(&l, &rt, disp, &choices);
+        let out = refinement.forward(
+            &tape,
+            &Var::constant(disp.clone()),
+            &Var::constant(g),
+            &Var::constant(choices),
+        );
+        out.value().clone()
+    };
+    let once = nets[0].infer(&left, &right, 2);
+    let twice = nets[1].infer(&left, &right, 2);
+    assert_eq!(once.data(), by_hand(&unrefined).data());
+    assert_eq!(twice.data(), by_hand(&by_hand(&unrefined)).data());
+    let moved = once
+        .data()
+        .iter()
+        .zip(twice.data())
+        .filter(|(a, b)| a != b)
+        .count();
+    assert!(moved > 0, "a second pass changed nothing");
 }
 
 /// The candidates are the extremes of the `(2r + 1)²` window: on a map that is 1 but for one

@@ -329,6 +329,7 @@ fn a_fine_tuning_stage_starts_from_the_given_weights() {
     fields.remove("matching_loss");
     fields.remove("refinement");
     fields.remove("refinement_radius");
+    fields.remove("refinement_passes");
     fields.remove("freeze_statistics");
     assert_eq!(TrainArgs::from_json(&old).unwrap(), args());
 }
@@ -338,7 +339,8 @@ fn a_fine_tuning_stage_starts_from_the_given_weights() {
 /// frozen and `freeze_statistics`, training moves the refinement alone, running statistics
 /// included; the run resumes with it, and its model file says so. A file whose refinement
 /// differs from the settings' is refused; `freeze_statistics` without `freeze` too. Its window
-/// (`refinement_radius`) may differ from the file's, and needs a refinement.
+/// and passes (`refinement_radius`, `refinement_passes`) may differ from the file's, and need a
+/// refinement.
 #[test]
 fn a_stage_can_add_a_refinement_to_a_trained_network() {
     use dmio::dmio::model::Dmio;
@@ -407,16 +409,18 @@ fn a_stage_can_add_a_refinement_to_a_trained_network() {
     let saved = Dmio::<f32>::load(stage_dir.path().join("model.safetensors"), None).unwrap();
     assert_eq!(saved.config.refinement, 8);
 
-    // The refinement's window may change from the file's: no weight depends on it.
+    // The refinement's window and passes may change from the file's: no weight depends on them.
     let widened = Trainer::new(TrainArgs {
         init: Some(stage_dir.path().join("model.safetensors")),
         refinement: 8,
         refinement_radius: 8,
+        refinement_passes: 3,
         freeze: Vec::new(),
         ..args()
     })
     .unwrap();
     assert_eq!(widened.net.config.refinement_radius, 8);
+    assert_eq!(widened.net.config.refinement_passes, 3);
     assert!(bits_of(&widened.net) == bits_of(&saved));
 
     let wider = TrainArgs {
@@ -437,6 +441,23 @@ fn a_stage_can_add_a_refinement_to_a_trained_network() {
         .err()
         .expect("a window without a refinement");
     assert!(err.to_string().contains("--refinement-radius"), "{err}");
+    for (refinement, passes, problem) in [
+        (0, 2, "needs --refinement"),
+        (8, 0, "1 to 8"),
+        (8, 9, "1 to 8"),
+    ] {
+        let bad = TrainArgs {
+            refinement,
+            refinement_passes: passes,
+            ..args()
+        };
+        let err = Trainer::new(bad).err().expect("bad passes");
+        let text = err.to_string();
+        assert!(
+            text.contains("--refinement-passes") && text.contains(problem),
+            "{text}"
+        );
+    }
     let nothing_frozen = TrainArgs {
         freeze_statistics: true,
         ..args()
