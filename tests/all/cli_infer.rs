@@ -120,6 +120,32 @@ fn integer_pair(h: usize, w: usize, seed: u64) -> (Tensor<f32>, Tensor<f32>) {
     (l.map(|v| v.floor()), r.map(|v| v.floor()))
 }
 
+/// A folder holding an integer `h×w` pair as `l.png`, `r.png`, and the pair.
+fn pair_on_disk(h: usize, w: usize, seed: u64) -> (tempfile::TempDir, Tensor<f32>, Tensor<f32>) {
+    let dir = tempfile::tempdir().unwrap();
+    let (l, r) = integer_pair(h, w, seed);
+    save_rgb(&l, &dir.path().join("l.png"));
+    save_rgb(&r, &dir.path().join("r.png"));
+    (dir, l, r)
+}
+
+/// `dmio infer` on the folder's `l.png`, `r.png` with its `w.safetensors`, quiet, and `extra`.
+fn infer_in(dir: &Path, extra: &[&str]) -> String {
+    let file = |n: &str| dir.join(n).to_string_lossy().into_owned();
+    let (l, r, w) = (file("l.png"), file("r.png"), file("w.safetensors"));
+    let common = [
+        "infer",
+        "--left",
+        &l,
+        "--right",
+        &r,
+        "--weights",
+        &w,
+        "--quiet",
+    ];
+    ok(&dmio(&[&common[..], extra].concat()))
+}
+
 /// Our PFM reader's view of a written file (the format itself is tested in io_formats).
 fn read_pfm(path: &Path) -> Tensor<f32> {
     dmio::io::read_pfm(path).unwrap()
@@ -153,11 +179,8 @@ fn largest_difference(a: &Tensor<f32>, b: &Tensor<f32>) -> f32 {
 
 #[test]
 fn upscale_runs_the_network_on_the_doubled_pair_and_halves_its_answer() {
-    let dir = tempfile::tempdir().unwrap();
+    let (dir, l, r) = pair_on_disk(32, 64, 22);
     let p = |n: &str| dir.path().join(n);
-    let (l, r) = integer_pair(32, 64, 22);
-    save_rgb(&l, &p("l.png"));
-    save_rgb(&r, &p("r.png"));
     Dmio::<f32>::new(Config::tiny(), 4)
         .save(p("w.safetensors"))
         .unwrap();
@@ -176,21 +199,8 @@ fn upscale_runs_the_network_on_the_doubled_pair_and_halves_its_answer() {
         let at = |y: usize, x: usize| big.data()[y * 128 + x];
         (at(y, x) + at(y, x + 1) + at(y + 1, x) + at(y + 1, x + 1)) / 8.0
     });
-    let file = |n: &str| p(n).to_string_lossy().into_owned();
-    let (l_png, r_png, w, d) = (
-        file("l.png"),
-        file("r.png"),
-        file("w.safetensors"),
-        file("d.pfm"),
-    );
-    ok(&dmio(&[
-        "infer",
-        "--left",
-        &l_png,
-        "--right",
-        &r_png,
-        "--weights",
-        &w,
+    let d = p("d.pfm").to_string_lossy().into_owned();
+    let upscale = [
         "--iters",
         "2",
         "--max-disp",
@@ -199,8 +209,8 @@ fn upscale_runs_the_network_on_the_doubled_pair_and_halves_its_answer() {
         "2",
         "--out",
         &d,
-        "--quiet",
-    ]));
+    ];
+    infer_in(dir.path(), &upscale);
     let got = read_pfm(&p("d.pfm"));
     assert_eq!(got.shape(), &[1, 1, 32, 64]);
     // Tolerance: the doubled pair here and in the binary may round differently in the last bit
@@ -229,11 +239,8 @@ fn upscale_runs_the_network_on_the_doubled_pair_and_halves_its_answer() {
 /// equals `Dmio::infer` of the config that says two, and not that of one pass.
 #[test]
 fn refinement_passes_override_the_config() {
-    let dir = tempfile::tempdir().unwrap();
+    let (dir, l, r) = pair_on_disk(32, 64, 23);
     let p = |n: &str| dir.path().join(n);
-    let (l, r) = integer_pair(32, 64, 23);
-    save_rgb(&l, &p("l.png"));
-    save_rgb(&r, &p("r.png"));
     let config = |passes| Config {
         refinement: 8,
         refinement_passes: passes,
@@ -252,31 +259,12 @@ fn refinement_passes_override_the_config() {
         net.set_training(false);
     }
     nets[0].save(p("w.safetensors")).unwrap();
-    let file = |n: &str| p(n).to_string_lossy().into_owned();
     let run = |extra: &[&str], out: &str| {
-        let (l_png, r_png, w, d) = (
-            file("l.png"),
-            file("r.png"),
-            file("w.safetensors"),
-            file(out),
+        let d = p(out).to_string_lossy().into_owned();
+        infer_in(
+            dir.path(),
+            &[&["--iters", "2", "--out", &d], extra].concat(),
         );
-        let common = [
-            "infer",
-            "--left",
-            &l_png,
-            "--right",
-            &r_png,
-            "--weights",
-            &w,
-        ];
-        ok(&dmio(
-            &[
-                &common[..],
-                &["--iters", "2", "--out", &d, "--quiet"],
-                extra,
-            ]
-            .concat(),
-        ));
         read_pfm(&p(out))
     };
     let twice = run(&["--refinement-passes", "2"], "twice.pfm");
@@ -288,11 +276,8 @@ fn refinement_passes_override_the_config() {
 
 #[test]
 fn binary_writes_the_prediction_in_every_format() {
-    let dir = tempfile::tempdir().unwrap();
+    let (dir, l, r) = pair_on_disk(64, 96, 21);
     let p = |n: &str| dir.path().join(n);
-    let (l, r) = integer_pair(64, 96, 21);
-    save_rgb(&l, &p("l.png"));
-    save_rgb(&r, &p("r.png"));
     let net = Dmio::<f32>::new(Config::tiny(), 4);
     net.save(p("w.safetensors")).unwrap();
     net.set_training(false);
