@@ -1,11 +1,13 @@
 //! Named parameters: the leaves an optimiser updates.
 
 use crate::tensor::{Float, Tensor};
-use std::cell::{Ref, RefCell};
+use std::cell::{Cell, Ref, RefCell};
 use std::rc::Rc;
 
 /// A learnable tensor with a name (its PyTorch `state_dict` key) and an accumulated gradient.
-/// Cloning gives another handle to the same parameter.
+/// Cloning gives another handle to the same parameter. A parameter that does not require a
+/// gradient (PyTorch's `requires_grad = False`: a frozen module) enters a tape as a constant, so
+/// nothing that depends on it alone is recorded or differentiated.
 #[derive(Clone)]
 pub struct Param<T: Float> {
     inner: Rc<ParamInner<T>>,
@@ -15,6 +17,7 @@ struct ParamInner<T: Float> {
     name: String,
     value: RefCell<Rc<Tensor<T>>>,
     grad: RefCell<Option<Tensor<T>>>,
+    requires_grad: Cell<bool>,
 }
 
 impl<T: Float> Param<T> {
@@ -24,6 +27,7 @@ impl<T: Float> Param<T> {
             name: name.into(),
             value: RefCell::new(Rc::new(value)),
             grad: RefCell::new(None),
+            requires_grad: Cell::new(true),
         };
         Self {
             inner: Rc::new(inner),
@@ -33,6 +37,16 @@ impl<T: Float> Param<T> {
     /// The state_dict name.
     pub fn name(&self) -> &str {
         &self.inner.name
+    }
+
+    /// True (the default) if a tape records this parameter and `backward` gives it a gradient.
+    pub fn requires_grad(&self) -> bool {
+        self.inner.requires_grad.get()
+    }
+
+    /// Freezes (`false`) or unfreezes (`true`) the parameter for the tapes recorded from now on.
+    pub fn set_requires_grad(&self, requires_grad: bool) {
+        self.inner.requires_grad.set(requires_grad);
     }
 
     /// The current value.

@@ -97,9 +97,16 @@ impl<T: Float> Tape<T> {
         self.push_leaf(Rc::new(value), None)
     }
 
-    /// A parameter as a leaf: its gradient is accumulated into the parameter by `backward`.
+    /// A parameter as a leaf: its gradient is accumulated into the parameter by `backward`. A
+    /// parameter that does not [require a gradient](Param::requires_grad) is a constant instead.
     pub fn param(&self, param: &Param<T>) -> Var<T> {
-        self.push_leaf(param.shared_value(), Some(param.clone()))
+        match param.requires_grad() {
+            true => self.push_leaf(param.shared_value(), Some(param.clone())),
+            false => Var {
+                value: param.shared_value(),
+                node: None,
+            },
+        }
     }
 
     fn push_leaf(&self, value: Rc<Tensor<T>>, param: Option<Param<T>>) -> Var<T> {

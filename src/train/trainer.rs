@@ -81,11 +81,13 @@ impl Trainer {
 
     /// A run at step `step` with the given weights (the optimiser state is restored separately).
     pub(super) fn resume(net: Dmio<f32>, args: TrainArgs, step: u64) -> Self {
-        let trained = net
+        // A frozen parameter enters the tape as a constant: the frozen part of the network is
+        // neither recorded nor differentiated, and the trained part's gradients are the same.
+        let (trained, frozen): (Vec<_>, Vec<_>) = net
             .parameters()
             .into_iter()
-            .filter(|p| !inside(p.name(), &args.freeze))
-            .collect();
+            .partition(|p| !inside(p.name(), &args.freeze));
+        frozen.iter().for_each(|p| p.set_requires_grad(false));
         let optimizer = AdamW::new(trained, AdamWConfig::default());
         let schedule = OneCycle {
             max_lr: args.lr,
@@ -172,16 +174,19 @@ impl Trainer {
         };
         let epe = end_point_error(last.value(), &batch.disparity, &batch.valid, max_disp);
         let params = self.optimizer.params().to_vec();
-        // Frozen parameters receive gradients too; they are dropped with the others.
-        let everything = self.net.parameters();
         if !value.is_finite() {
             return Err(TrainError::NotFinite { step, what: "loss" });
+        }
+        if !loss.requires_grad() {
+            return Err(TrainError::Settings(
+                "--freeze: every module is frozen, so nothing would train".into(),
+            ));
         }
         loss.backward();
         drop(out);
         let grad_norm = clip_grad_norm(&params, self.args.clip);
         if !grad_norm.is_finite() {
-            zero_grad(&everything);
+            zero_grad(&params);
             return Err(TrainError::NotFinite {
                 step,
                 what: "gradient",
@@ -189,7 +194,7 @@ impl Trainer {
         }
         let lr = self.schedule.lr(step);
         self.optimizer.step(lr);
-        zero_grad(&everything);
+        zero_grad(&params);
         self.step += 1;
         Ok(StepStats {
             step,

@@ -186,6 +186,66 @@ fn whole_model_gradients_match_finite_differences() {
     });
 }
 
+/// Freezing modules (`Param::set_requires_grad(false)`, what `dmio train --freeze` does) leaves
+/// them out of the tape, and the trained modules' gradients are bit for bit those of a tape that
+/// records everything: the refinement alone (the frozen network is not recorded at all), and the
+/// update block with the refinement (the gradients pass through frozen ops).
+#[test]
+fn frozen_modules_are_not_recorded_and_change_no_trained_gradient() {
+    use dmio::dmio::loss::refinement_loss;
+    let [left, right, gt, valid] = random_dot_pair::<f32>(32, 64, 8, 7);
+    let mut config = Config::tiny();
+    config.refinement = 8;
+    config.refinement_passes = 2;
+    let net = tiny_with(config, 13);
+    net.set_training(true);
+    net.freeze_batch_norms_2d();
+    let params = net.parameters();
+    // Draw the refinement's zero head afresh, so that every refinement weight has a gradient.
+    let head = params.iter().find(|p| p.name() == "refinement.head.weight");
+    let head = head.unwrap();
+    let shape = head.value().shape().to_vec();
+    head.set_value(uniform(&shape, -0.1, 0.1, &mut rng(14)));
+    // The gradients of `params` after one backward, and the tape's length.
+    let gradients = || {
+        let tape = Tape::new();
+        let times = [vec![0.3], vec![0.7]];
+        let out = net.train_forward(&tape, &left, &right, &gt, &valid, 2, &times);
+        let refined = out.refined.as_ref().unwrap();
+        let loss = total_loss(&out.d0_full, &out.disp_full, &gt, &valid, 96).total;
+        let loss = loss.add(&refinement_loss(refined, &gt, &valid, 96));
+        let recorded = tape.len();
+        loss.backward();
+        let grads: Vec<Option<Vec<u32>>> = params
+            .iter()
+            .map(|p| {
+                p.grad()
+                    .map(|g| g.data().iter().map(|v| v.to_bits()).collect())
+            })
+            .collect();
+        zero_grad(&params);
+        (grads, recorded)
+    };
+    let (everything, all_recorded) = gradients();
+    for trained in [&["refinement."][..], &["refinement.", "update_block."]] {
+        let is_trained = |p: &Param<f32>| trained.iter().any(|m| p.name().starts_with(m));
+        params
+            .iter()
+            .for_each(|p| p.set_requires_grad(is_trained(p)));
+        let (grads, recorded) = gradients();
+        assert!(
+            recorded < all_recorded,
+            "{trained:?}: {recorded} of {all_recorded}"
+        );
+        for ((p, got), want) in params.iter().zip(&grads).zip(&everything) {
+            match is_trained(p) {
+                true => assert!(got.is_some() && got == want, "{} differs", p.name()),
+                false => assert!(got.is_none(), "{} has a gradient", p.name()),
+            }
+        }
+    }
+}
+
 /// Spec §21 (iv): DMIO with channel attention and SMISH off and its additions at their zero
 /// initialisation, holding IGEV's weights, gives exactly IGEV's first-iteration prediction (its
 /// bridge state at t = 0 is `D0`, `t_e = 0`, the agent attention is the identity, and `D0 + v`

@@ -102,6 +102,28 @@ fn parameters_accumulate_gradients_until_zero_grad() {
 }
 
 #[test]
+fn a_frozen_parameter_is_a_constant_until_it_is_unfrozen() {
+    let w = Param::new("frozen.weight", t(&[2], &[1.0, -1.0]));
+    let v = Param::new("trained.weight", t(&[2], &[0.5, 2.0]));
+    w.set_requires_grad(false);
+    assert!(!w.requires_grad() && v.requires_grad());
+    let tape = Tape::new();
+    let x = Var::constant(t(&[2], &[3.0, 4.0]));
+    // w·x depends on nothing that wants a gradient: neither the leaf nor the product is recorded.
+    let frozen_part = tape.param(&w).mul(&x);
+    assert!(!frozen_part.requires_grad());
+    assert_eq!(tape.len(), 0);
+    // f = Σ v·(w·x)  ⇒  ∂f/∂v = w·x = [3, −4]
+    tape.param(&v).mul(&frozen_part).sum_all().backward();
+    assert_eq!(v.grad().unwrap().data(), &[3.0, -4.0]);
+    assert!(w.grad().is_none());
+    w.set_requires_grad(true);
+    let tape = Tape::new();
+    tape.param(&w).mul(&x).sum_all().backward();
+    assert_eq!(w.grad().unwrap().data(), &[3.0, 4.0]);
+}
+
+#[test]
 fn backward_from_a_non_scalar_takes_a_seed() {
     let tape = Tape::new();
     let x = tape.leaf(t(&[2, 2], &[1.0, 2.0, 3.0, 4.0]));

@@ -338,9 +338,9 @@ fn a_fine_tuning_stage_starts_from_the_given_weights() {
 /// refinement starts as a seeded run of the stage's seed starts it (bit for bit); with the rest
 /// frozen and `freeze_statistics`, training moves the refinement alone, running statistics
 /// included; the run resumes with it, and its model file says so. A file whose refinement
-/// differs from the settings' is refused; `freeze_statistics` without `freeze` too. Its window
-/// and passes (`refinement_radius`, `refinement_passes`) may differ from the file's, and need a
-/// refinement.
+/// differs from the settings' is refused; `freeze_statistics` without `freeze` too, and a run
+/// with every module frozen stops at its first step. Its window and passes
+/// (`refinement_radius`, `refinement_passes`) may differ from the file's, and need a refinement.
 #[test]
 fn a_stage_can_add_a_refinement_to_a_trained_network() {
     use dmio::dmio::model::Dmio;
@@ -359,10 +359,11 @@ fn a_stage_can_add_a_refinement_to_a_trained_network() {
         steps: 4,
         init: Some(weights.clone()),
         refinement: 8,
-        freeze: modules,
+        freeze: modules.clone(),
         freeze_statistics: true,
         ..args()
     };
+    let all_modules = modules;
     let mut stage = Trainer::new(stage_args.clone()).unwrap();
     let file = bits_of(&Dmio::<f32>::load(&weights, None).unwrap());
     let seeded = bits_of(&Dmio::<f32>::new(stage.net.config.clone(), 12));
@@ -458,6 +459,16 @@ fn a_stage_can_add_a_refinement_to_a_trained_network() {
             "{text}"
         );
     }
+    // Everything frozen: the first step says so instead of training nothing.
+    let all_frozen = TrainArgs {
+        init: Some(weights.clone()),
+        freeze: all_modules,
+        ..args()
+    };
+    let mut all_frozen = Trainer::new(all_frozen).unwrap();
+    let err = go(&mut all_frozen, tempfile::tempdir().unwrap().path(), None)
+        .expect_err("nothing to train");
+    assert!(err.to_string().contains("nothing would train"), "{err}");
     let nothing_frozen = TrainArgs {
         freeze_statistics: true,
         ..args()
