@@ -6,7 +6,7 @@ use crate::data::{Photos, SceneGenerator};
 use crate::train::args::{parse_training, DataSpec, TrainArgs};
 use crate::train::run::{run as run_loop, Event, Outcome, RunOptions, ValidationSet};
 use crate::train::source::{BatchSource, DatasetSource, ProceduralSource};
-use crate::train::state::load_state;
+use crate::train::state::{load_state, saved_options};
 use crate::train::trainer::Trainer;
 use crate::train::validation::{aloe_set, procedural_set, VALIDATION_SEED};
 use crate::train::TrainError;
@@ -17,7 +17,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
 /// Options of `dmio train`. With `--resume DIR` the run's own settings (kept in its checkpoint)
-/// are used and the settings options may not be given.
+/// are used and the settings options may not be given; its checkpoint and validation options
+/// are kept too unless given.
 #[derive(Args, Debug)]
 pub struct TrainCliArgs {
     /// Network preset: igev, dmio, tiny or tiny-igev.
@@ -117,18 +118,18 @@ pub struct TrainCliArgs {
     /// Continue the run in this folder from its last checkpoint.
     #[arg(long, conflicts_with = "out")]
     pub resume: Option<PathBuf>,
-    /// Steps between checkpoints.
-    #[arg(long, default_value_t = 50)]
-    pub checkpoint_every: u64,
-    /// Steps between validations (0: none).
-    #[arg(long, default_value_t = 100)]
-    pub validate_every: u64,
-    /// Procedural validation scenes.
-    #[arg(long, default_value_t = 8)]
-    pub validate_scenes: usize,
-    /// Update iterations at validation.
-    #[arg(long, default_value_t = 8)]
-    pub validate_iters: usize,
+    /// Steps between checkpoints [default: 50; a resumed run: its own].
+    #[arg(long, value_name = "STEPS")]
+    pub checkpoint_every: Option<u64>,
+    /// Steps between validations, 0 for none [default: 100; a resumed run: its own].
+    #[arg(long, value_name = "STEPS")]
+    pub validate_every: Option<u64>,
+    /// Procedural validation scenes [default: 8; a resumed run: its own].
+    #[arg(long, value_name = "N")]
+    pub validate_scenes: Option<usize>,
+    /// Update iterations at validation [default: 8; a resumed run: its own].
+    #[arg(long, value_name = "N")]
+    pub validate_iters: Option<usize>,
     /// Stop (with a checkpoint) once this many steps are done: one stretch of a longer run.
     #[arg(long)]
     pub stop_at: Option<u64>,
@@ -196,6 +197,24 @@ impl TrainCliArgs {
         Ok(a)
     }
 
+    /// The run options: those given, else the resumed run's `saved` ones, else the defaults.
+    fn run_options(&self, saved: Option<RunOptions>) -> RunOptions {
+        let saved = saved.unwrap_or(RunOptions {
+            checkpoint_every: 50,
+            validate_every: 100,
+            validate_iters: 8,
+            validate_scenes: 8,
+            stop_at: None,
+        });
+        RunOptions {
+            checkpoint_every: self.checkpoint_every.unwrap_or(saved.checkpoint_every),
+            validate_every: self.validate_every.unwrap_or(saved.validate_every),
+            validate_iters: self.validate_iters.unwrap_or(saved.validate_iters),
+            validate_scenes: self.validate_scenes.unwrap_or(saved.validate_scenes),
+            stop_at: self.stop_at,
+        }
+    }
+
     /// An error if a settings option is given together with `--resume`.
     fn check_no_settings(&self) -> Result<(), CliError> {
         let given = [
@@ -261,7 +280,7 @@ fn aloe_dir() -> Option<PathBuf> {
 
 /// Runs `dmio train`.
 pub fn run(args: &TrainCliArgs) -> Result<(), CliError> {
-    let (mut trainer, out) = match &args.resume {
+    let (mut trainer, out, options) = match &args.resume {
         Some(dir) => {
             args.check_no_settings()?;
             let state = dir.join("state.safetensors");
@@ -271,7 +290,9 @@ pub fn run(args: &TrainCliArgs) -> Result<(), CliError> {
                     state.display()
                 )));
             }
-            (load_state(&state).map_err(train_error)?, dir.clone())
+            let saved = saved_options(&state).map_err(train_error)?;
+            let trainer = load_state(&state).map_err(train_error)?;
+            (trainer, dir.clone(), args.run_options(saved))
         }
         None => {
             let out = args
@@ -286,7 +307,8 @@ pub fn run(args: &TrainCliArgs) -> Result<(), CliError> {
             }
             std::fs::create_dir_all(&out)
                 .map_err(|e| CliError::input(format!("{}: cannot create: {e}", out.display())))?;
-            (Trainer::new(args.settings()?).map_err(train_error)?, out)
+            let trainer = Trainer::new(args.settings()?).map_err(train_error)?;
+            (trainer, out, args.run_options(None))
         }
     };
     let settings = trainer.args.clone();
@@ -303,8 +325,8 @@ pub fn run(args: &TrainCliArgs) -> Result<(), CliError> {
         ),
     };
     let mut validation: Vec<ValidationSet> = Vec::new();
-    if args.validate_every > 0 {
-        validation.push(procedural_set(&generator, args.validate_scenes));
+    if options.validate_every > 0 {
+        validation.push(procedural_set(&generator, options.validate_scenes));
         if let Some(dir) = aloe_dir() {
             validation.push(aloe_set(&dir, 4).map_err(train_error)?);
         }
@@ -314,12 +336,6 @@ pub fn run(args: &TrainCliArgs) -> Result<(), CliError> {
     // A second handler cannot be installed in one process (tests call `run` more than once);
     // the first one keeps working for the flag it was given, so that case is not an error.
     let _ = ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst));
-    let options = RunOptions {
-        checkpoint_every: args.checkpoint_every,
-        validate_every: args.validate_every,
-        validate_iters: args.validate_iters,
-        stop_at: args.stop_at,
-    };
     let bar = progress_bar(&trainer, args.quiet);
     let outcome = run_loop(
         &mut trainer,

@@ -23,7 +23,8 @@ pub struct ValidationSet {
     pub pairs: Vec<Batch>,
 }
 
-/// How often the loop validates and checkpoints, and where it stops.
+/// How often the loop validates and checkpoints, and where it stops. Each checkpoint keeps all
+/// but `stop_at` ([`super::state::saved_options`]), so that a resumed run can go on as it went.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RunOptions {
     /// Steps between checkpoints (0 counts as 1); there is also one at the end and on an interrupt.
@@ -32,6 +33,9 @@ pub struct RunOptions {
     pub validate_every: u64,
     /// Update iterations at validation.
     pub validate_iters: usize,
+    /// How many procedural scenes the caller's validation set holds (the loop validates on the
+    /// sets it is given; this is kept with the checkpoint for the caller).
+    pub validate_scenes: usize,
     /// Stop (with a checkpoint) once this many steps are done, before the run's end: a stretch of
     /// a longer run. The numbers are those of the uninterrupted run.
     pub stop_at: Option<u64>,
@@ -88,7 +92,7 @@ pub fn run(
         }
         let interrupted = interrupt.load(Ordering::SeqCst);
         if done.is_multiple_of(options.checkpoint_every.max(1)) || done == end || interrupted {
-            checkpoint(trainer, &mut curve, out)?;
+            checkpoint(trainer, options, &mut curve, out)?;
             report(Event::Checkpoint(done));
         }
         if interrupted {
@@ -101,11 +105,16 @@ pub fn run(
     })
 }
 
-/// Writes the state, the weights and the plot.
-fn checkpoint(trainer: &Trainer, curve: &mut Curve, out: &Path) -> Result<(), TrainError> {
+/// Writes the state (with the options), the weights and the plot.
+fn checkpoint(
+    trainer: &Trainer,
+    options: &RunOptions,
+    curve: &mut Curve,
+    out: &Path,
+) -> Result<(), TrainError> {
     curve.sync()?;
     let fail = |e: crate::tensor::TensorError| TrainError::Checkpoint(e.0);
-    save_state(&out.join("state.safetensors"), trainer).map_err(fail)?;
+    save_state(&out.join("state.safetensors"), trainer, options).map_err(fail)?;
     trainer
         .net
         .save(out.join("model.safetensors"))

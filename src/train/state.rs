@@ -3,9 +3,11 @@
 //! metadata the network config, the run settings, the step (which is also the data cursor: the
 //! batch of step `k` and its bridge times are pure functions of the seed and `k`) and each
 //! parameter's AdamW step count. Nothing else carries state, so a run resumed from this file
-//! continues bit for bit.
+//! continues bit for bit. The metadata also keeps how often the run checkpoints and validates
+//! ([`saved_options`]), which touches no number of the training.
 
 use super::args::TrainArgs;
+use super::run::RunOptions;
 use super::trainer::Trainer;
 use super::TrainError;
 use crate::dmio::checkpoint::CONFIG_KEY;
@@ -23,8 +25,9 @@ use std::path::Path;
 /// The metadata key of the run settings and position.
 const RUN_KEY: &str = "run";
 
-/// Writes the trainer's whole state to `path` (atomically).
-pub fn save_state(path: &Path, trainer: &Trainer) -> Result<(), TensorError> {
+/// Writes the trainer's whole state to `path` (atomically), with the run's `options` but
+/// `stop_at` (read back by [`saved_options`]).
+pub fn save_state(path: &Path, trainer: &Trainer, options: &RunOptions) -> Result<(), TensorError> {
     let model = trainer.net.state_dict();
     let optimizer = trainer.optimizer.state();
     let mut named: Vec<(String, &Tensor<f32>)> = model
@@ -42,6 +45,12 @@ pub fn save_state(path: &Path, trainer: &Trainer) -> Result<(), TensorError> {
         "args": trainer.args.to_json(),
         "step": trainer.steps_done(),
         "adam_steps": steps,
+        "options": {
+            "checkpoint_every": options.checkpoint_every,
+            "validate_every": options.validate_every,
+            "validate_iters": options.validate_iters,
+            "validate_scenes": options.validate_scenes,
+        },
     });
     let mut meta = BTreeMap::new();
     meta.insert(
@@ -118,4 +127,32 @@ pub fn load_state(path: &Path) -> Result<Trainer, TrainError> {
     }
     trainer.optimizer.restore(state).map_err(bad)?;
     Ok(trainer)
+}
+
+/// The options of the run whose state `path` holds, as its last checkpoint saved them
+/// (`stop_at` is `None`); `None` for a state written before the options were kept.
+pub fn saved_options(path: &Path) -> Result<Option<RunOptions>, TrainError> {
+    let shown = path.display();
+    let bad = |what: &str| TrainError::Checkpoint(format!("{shown}: {what}"));
+    let file = SafetensorsFile::open(path).map_err(|e| TrainError::Checkpoint(e.0))?;
+    let meta = file.metadata().map_err(|e| TrainError::Checkpoint(e.0))?;
+    let run: Value = meta
+        .get(RUN_KEY)
+        .and_then(|t| serde_json::from_str(t).ok())
+        .ok_or(bad("no run settings: not a training state"))?;
+    let Some(options) = run.get("options") else {
+        return Ok(None);
+    };
+    let number = |key: &str| {
+        options[key]
+            .as_u64()
+            .ok_or(bad(&format!("the saved option `{key}` is not a count")))
+    };
+    Ok(Some(RunOptions {
+        checkpoint_every: number("checkpoint_every")?,
+        validate_every: number("validate_every")?,
+        validate_iters: number("validate_iters")? as usize,
+        validate_scenes: number("validate_scenes")? as usize,
+        stop_at: None,
+    }))
 }

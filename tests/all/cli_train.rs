@@ -99,6 +99,39 @@ fn paused_and_killed_runs_resume_to_the_same_weights() {
     );
 }
 
+/// A resumed run checkpoints and validates as the run was started to (its state keeps the
+/// options), unless the command line says otherwise.
+#[test]
+fn a_resumed_run_keeps_its_validation_options_unless_told_otherwise() {
+    let root = tempfile::tempdir().unwrap();
+    let dir = root.path().join("run");
+    let train = |args: &[&str]| {
+        let bin = env!("CARGO_BIN_EXE_dmio");
+        ok(Command::new(bin)
+            .arg("train")
+            .arg("--quiet")
+            .args(args)
+            .output()
+            .unwrap())
+    };
+    let path = dir.to_str().unwrap();
+    let mut first = SETTINGS.to_vec();
+    first.extend(["--out", path, "--validate-every", "3", "--stop-at", "2"]);
+    first.extend(["--validate-scenes", "1", "--validate-iters", "1"]);
+    train(&first);
+    train(&["--resume", path, "--stop-at", "4"]);
+    train(&["--resume", path, "--validate-every", "0"]);
+    let curve = std::fs::read_to_string(dir.join("val.csv")).unwrap();
+    let mut steps: Vec<&str> = curve
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').next().unwrap())
+        .collect();
+    steps.dedup();
+    // Validated at the start and at step 3 (kept on the first resume), not at 6 (turned off).
+    assert_eq!(steps, ["0", "3"], "{curve}");
+}
+
 #[test]
 fn misuse_of_resume_and_out_is_refused() {
     let root = tempfile::tempdir().unwrap();

@@ -71,6 +71,7 @@ fn options(stop_at: Option<u64>) -> RunOptions {
         checkpoint_every: 2,
         validate_every: 0,
         validate_iters: 2,
+        validate_scenes: 1,
         stop_at,
     }
 }
