@@ -90,8 +90,8 @@ pub struct ModelArgs {
     /// Update iterations N, 1 to 32 (default: the config's, 32 for igev/dmio, 8 for tiny).
     #[arg(long, value_name = "N")]
     pub iters: Option<usize>,
-    /// Maximum disparity of the cost volume at full resolution, a multiple of 32 (default: the
-    /// config's).
+    /// Maximum disparity M of the cost volume at full resolution, in the pair's pixels; M·U
+    /// (with --upscale U) must be a multiple of 32 (default: the config's).
     #[arg(long, value_name = "M")]
     pub max_disp: Option<usize>,
     /// Run the network on the pair enlarged U times (bilinear), with a cost volume U times as
@@ -178,18 +178,25 @@ impl ModelArgs {
         if let Some(n) = self.iters {
             check_iters(n)?;
         }
-        if let Some(m) = self.max_disp {
-            if m == 0 || m % 32 != 0 {
-                return Err(CliError::input(format!(
-                    "--max-disp {m}: must be a positive multiple of 32"
-                )));
-            }
-        }
-        if !(1..=MAX_UPSCALE).contains(&self.upscale) {
+        let u = self.upscale;
+        if !(1..=MAX_UPSCALE).contains(&u) {
             return Err(CliError::input(format!(
-                "--upscale {}: the factor must be between 1 and {MAX_UPSCALE}",
-                self.upscale
+                "--upscale {u}: the factor must be between 1 and {MAX_UPSCALE}"
             )));
+        }
+        // The network's cost volume is `M·U` deep, which its 1/32-resolution stages must divide.
+        match self.max_disp {
+            Some(m) if m == 0 || !(m * u).is_multiple_of(32) => {
+                let what = match u {
+                    1 => "must be a positive multiple of 32".to_string(),
+                    _ => format!(
+                        "times --upscale {u} ({}) must be a positive multiple of 32",
+                        m * u
+                    ),
+                };
+                return Err(CliError::input(format!("--max-disp {m}: {what}")));
+            }
+            _ => {}
         }
         if let Some(p) = self.refinement_passes {
             if !(1..=MAX_PASSES).contains(&p) {

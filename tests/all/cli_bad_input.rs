@@ -331,6 +331,10 @@ fn iterations_out_of_range() {
         &infer("@l.png", "@r.png", &["--max-disp", "100"]),
         &["--max-disp 100: must be a positive multiple of 32"],
     );
+    c.fails(
+        &eval("@gt.pfm", &["--max-disp", "40", "--upscale", "2"]),
+        &["--max-disp 40: times --upscale 2 (80) must be a positive multiple of 32"],
+    );
 }
 
 #[test]

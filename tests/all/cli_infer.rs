@@ -184,9 +184,10 @@ fn upscale_runs_the_network_on_the_doubled_pair_and_halves_its_answer() {
     Dmio::<f32>::new(Config::tiny(), 4)
         .save(p("w.safetensors"))
         .unwrap();
-    // The network of `--upscale 2`: the cost volume twice as deep (2 · 64).
+    // The network of `--upscale 2 --max-disp 48`: the cost volume twice as deep (2 · 48; 48
+    // alone would not be a multiple of 32).
     let config = Config {
-        max_disp: 128,
+        max_disp: 96,
         ..Config::tiny()
     };
     let net = Dmio::<f32>::new(config, 4);
@@ -204,7 +205,7 @@ fn upscale_runs_the_network_on_the_doubled_pair_and_halves_its_answer() {
         "--iters",
         "2",
         "--max-disp",
-        "64",
+        "48",
         "--upscale",
         "2",
         "--out",
@@ -217,16 +218,8 @@ fn upscale_runs_the_network_on_the_doubled_pair_and_halves_its_answer() {
     // (another order of the same bilinear products), which the network carries to ~1e-5 px.
     let worst = largest_difference(&got, &want);
     assert!(worst < 1e-3, "largest difference {worst} px");
-    // And it is not the answer without `--upscale` (whose maps differ by far more).
-    let plain = Dmio::<f32>::new(
-        Config {
-            max_disp: 64,
-            ..Config::tiny()
-        },
-        4,
-    );
-    plain.set_training(false);
-    let direct = plain.infer(&l, &r, 2);
+    // And it is not the same network's answer on the pair itself (the maps differ by far more).
+    let direct = net.infer(&l, &r, 2);
     let apart = largest_difference(&direct, &want);
     assert!(
         apart > 1e-2,
