@@ -96,7 +96,9 @@ pub struct ModelArgs {
     pub max_disp: Option<usize>,
     /// Run the network on the pair enlarged U times (bilinear), with a cost volume U times as
     /// deep, and bring its disparity back to the pair's size (bilinear, divided by U): finer
-    /// 1/4-resolution features for small structures. 1 to 4.
+    /// 1/4-resolution features for small structures. 1 to 4. With --max-disp M/U (M the
+    /// config's) the volume keeps the depth the network was trained with, which can be more
+    /// accurate when the pair's disparities fit in M/U.
     #[arg(long, value_name = "U", default_value_t = 1)]
     pub upscale: usize,
     /// Run the network's refinement this many times, each pass on the previous one's answer,
