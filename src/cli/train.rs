@@ -101,7 +101,9 @@ pub struct TrainCliArgs {
     pub matching_loss: Option<f64>,
     /// Add a full-resolution refinement of this width after the last upsampling (not the
     /// paper's): a residual network on the disparity, the left image and the photometric error.
-    /// With --init from a network without one, it is drawn from --seed.
+    /// With --init from a network without one, it is drawn from --seed; from one with a
+    /// narrower refinement, that one fills its first channels and the new channels start
+    /// hidden, so the network computes what the file's did.
     #[arg(long, value_name = "CHANNELS")]
     pub refinement: Option<usize>,
     /// The refinement slides each disparity towards the lowest or highest disparity within this

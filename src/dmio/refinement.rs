@@ -101,6 +101,42 @@ impl<T: Float> Module<T> for Refinement<T> {
     }
 }
 
+/// One tensor of a refinement `C` channels wide (`narrow`: a convolution's weight `[out, in, k,
+/// k]` or bias `[out]`) set into the same tensor of a wider one (`fresh`, `C′ > C`, as drawn), so
+/// that the wider refinement computes what the narrow one did: `narrow`'s entries where both
+/// channel indices lie inside it, zero where a kept output would read a new channel, and
+/// `fresh`'s for the new outputs. The new channels thus start hidden but not dead: what they
+/// read is drawn, what reads them is zero, so the first gradient step reaches the latter.
+pub fn widened<T: Float>(narrow: &Tensor<T>, fresh: &Tensor<T>) -> Result<Tensor<T>, String> {
+    let (n, f) = (narrow.shape(), fresh.shape());
+    let fits = n.len() == f.len()
+        && n.len() <= 4
+        && n.iter().zip(f).all(|(a, b)| a <= b)
+        && n.get(2..) == f.get(2..);
+    if !fits {
+        return Err(format!(
+            "a refinement tensor {n:?} does not fit into the wider one's {f:?}"
+        ));
+    }
+    let (inputs_narrow, inputs_fresh) = (
+        n.get(1).copied().unwrap_or(1),
+        f.get(1).copied().unwrap_or(1),
+    );
+    let kernel: usize = f.iter().skip(2).product();
+    Ok(Tensor::from_fn(f, |i| {
+        let (out, input, k) = (
+            i / (inputs_fresh * kernel),
+            (i / kernel) % inputs_fresh,
+            i % kernel,
+        );
+        match (out < n[0], input < inputs_narrow) {
+            (false, _) => fresh.data()[i],
+            (true, false) => T::zero(),
+            (true, true) => narrow.data()[(out * inputs_narrow + input) * kernel + k],
+        }
+    }))
+}
+
 /// The default half-width of the window whose lowest and highest disparities are the two
 /// candidates of the guide (`Config::refinement_radius`; full-resolution pixels: about one
 /// 1/4-resolution cell on either side).

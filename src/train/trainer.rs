@@ -9,6 +9,7 @@ use crate::dmio::bridge::training_times;
 use crate::dmio::config::{Config, TrainingMode, UpdateRule};
 use crate::dmio::loss::{matching_loss, refinement_loss, total_loss_filled, valid_mask};
 use crate::dmio::model::Dmio;
+use crate::dmio::refinement;
 use crate::layers::checkpoint::load_state_dict;
 use crate::layers::optim::{clip_grad_norm, AdamW, AdamWConfig};
 use crate::layers::schedule::OneCycle;
@@ -208,23 +209,24 @@ impl Trainer {
 
 /// The weights of a fine-tuning stage: the model file at `path`, whose config must be `config`
 /// (the one the run's settings give), so that the stage trains the network it says it trains.
-/// Two differences are allowed: a refinement that the file lacks, drawn from `seed` (as a
-/// seeded run draws it) while the file's weights fill the rest, and the refinement's window
-/// and passes (`refinement_radius`, `refinement_passes`), which no weight depends on: the run's
-/// are used.
+/// Two differences are allowed: a refinement that the file lacks or has narrower, drawn from
+/// `seed` (as a seeded run draws it) while the file's weights fill the rest (a narrower
+/// refinement its first channels, so that the network computes what the file's did:
+/// [`refinement::widened`]), and the refinement's window and passes (`refinement_radius`,
+/// `refinement_passes`), which no weight depends on: the run's are used.
 fn initial_weights(path: &Path, config: &Config, seed: u64) -> Result<Dmio<f32>, TrainError> {
     let shown = path.display();
     let mut net = Dmio::<f32>::load(path, None)
         .map_err(|e| TrainError::Settings(format!("--init: {}", e.0)))?;
     net.config.refinement_radius = config.refinement_radius;
     net.config.refinement_passes = config.refinement_passes;
-    let adds_refinement = net.config.refinement == 0 && config.refinement > 0;
-    let without_refinement = Config {
+    let grows_refinement = net.config.refinement < config.refinement;
+    let file_refinement = Config {
         refinement: net.config.refinement,
         ..config.clone()
     };
-    let expected = if adds_refinement {
-        &without_refinement
+    let expected = if grows_refinement {
+        &file_refinement
     } else {
         config
     };
@@ -234,12 +236,18 @@ fn initial_weights(path: &Path, config: &Config, seed: u64) -> Result<Dmio<f32>,
              (preset, --iters, --training-mode, --reproject, --refinement)"
         )));
     }
-    if !adds_refinement {
+    if !grows_refinement {
         return Ok(net);
     }
     let refined = Dmio::new(config.clone(), seed);
     let mut state = refined.state_dict();
-    state.extend(net.state_dict());
+    for (name, tensor) in net.state_dict() {
+        let value = match name.starts_with("refinement.") {
+            true => refinement::widened(&tensor, &state[&name]).map_err(TrainError::Settings)?,
+            false => tensor,
+        };
+        state.insert(name, value);
+    }
     load_state_dict(&refined, &state).map_err(|e| TrainError::Settings(e.0))?;
     Ok(refined)
 }

@@ -7,7 +7,7 @@
 use dmio::autograd::{Tape, Var};
 use dmio::dmio::config::Config;
 use dmio::dmio::model::{normalise, Dmio};
-use dmio::dmio::refinement::{candidates, guide, Refinement};
+use dmio::dmio::refinement::{candidates, guide, widened, Refinement};
 use dmio::layers::Init;
 use dmio::layers::Module;
 use dmio::tensor::random::{rng, uniform};
@@ -322,4 +322,64 @@ fn the_answer_slides_between_the_candidates() {
             assert!((got - want).abs() < 1e-12, "t = {t}: {got} against {want}");
         }
     }
+}
+
+/// A refinement 4 channels wide set into one 6 wide (`widened`) answers what it did, on random
+/// inputs, to rounding (the wider convolutions add zero terms to sums split differently: 1e-12
+/// in f64); the new channels' incoming weights are the wide one's as drawn, the weights that
+/// read them zero. A tensor that does not fit is refused.
+#[test]
+fn a_widened_refinement_answers_what_the_narrow_one_did() {
+    let narrow = Refinement::<f64>::new(&Init::new(4), 4);
+    let wide = Refinement::<f64>::new(&Init::new(5), 6);
+    let drawn = wide.state_dict();
+    let mut state = drawn.clone();
+    for (name, tensor) in narrow.state_dict() {
+        state.insert(name.clone(), widened(&tensor, &drawn[&name]).unwrap());
+    }
+    dmio::layers::checkpoint::load_state_dict(&wide, &state).unwrap();
+    let w = wide.blocks[0].weight.value();
+    let at = |o: usize, i: usize| w.data()[(o * 6 + i) * 9 + 4];
+    assert_eq!(
+        at(5, 1),
+        drawn["blocks.0.weight"].data()[(5 * 6 + 1) * 9 + 4]
+    );
+    assert_eq!(at(1, 5), 0.0);
+    assert_eq!(
+        at(1, 2),
+        narrow.blocks[0].weight.value().data()[(4 + 2) * 9 + 4]
+    );
+
+    // A head that is not zero, so that the answer depends on the body.
+    let mut r = rng(11);
+    narrow
+        .head
+        .weight
+        .set_value(uniform(&[1, 4, 3, 3], -0.3, 0.3, &mut r));
+    let mut head = drawn["head.weight"].clone();
+    head = widened(&narrow.head.weight.value(), &head).unwrap();
+    wide.head.weight.set_value(head);
+    let disp = uniform::<f64>(&[1, 1, 6, 8], 10.0, 20.0, &mut r);
+    let pair = Tensor::from_fn(&[1, 2, 6, 8], |i| disp.data()[i % 48] + [-3.0, 2.0][i / 48]);
+    let guide = uniform::<f64>(&[1, 14, 6, 8], -1.0, 1.0, &mut r);
+    let answer = |refinement: &Refinement<f64>| {
+        let tape = Tape::inference();
+        let (d, g, c) = (
+            Var::constant(disp.clone()),
+            Var::constant(guide.clone()),
+            Var::constant(pair.clone()),
+        );
+        refinement.forward(&tape, &d, &g, &c).value().clone()
+    };
+    let (before, after) = (answer(&narrow), answer(&wide));
+    assert!(before
+        .data()
+        .iter()
+        .zip(disp.data())
+        .any(|(a, d)| (a - d).abs() > 1e-3));
+    for (got, want) in after.data().iter().zip(before.data()) {
+        assert!((got - want).abs() < 1e-12, "{got} against {want}");
+    }
+    let err = widened(&wide.stem.weight.value(), &narrow.stem.weight.value()).unwrap_err();
+    assert!(err.contains("does not fit"), "{err}");
 }

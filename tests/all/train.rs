@@ -425,15 +425,31 @@ fn a_stage_can_add_a_refinement_to_a_trained_network() {
     assert_eq!(widened.net.config.refinement_passes, 3);
     assert!(bits_of(&widened.net) == bits_of(&saved));
 
-    let wider = TrainArgs {
+    // A wider refinement starts from the file's (its first 8 channels; `widened`, checked in
+    // tests/all/dmio_refinement.rs), the rest of the network is the file's; a narrower one is
+    // refused.
+    let wider = |refinement| TrainArgs {
         init: Some(stage_dir.path().join("model.safetensors")),
-        refinement: 16,
+        refinement,
         freeze: Vec::new(),
         ..args()
     };
-    let err = Trainer::new(wider)
-        .err()
-        .expect("a refinement that differs");
+    let grown = Trainer::new(wider(16)).unwrap().net.state_dict();
+    let file = saved.state_dict();
+    for (name, tensor) in &file {
+        let got = &grown[name];
+        match name.starts_with("refinement.") {
+            true => assert!(
+                got.len() > tensor.len() || name.ends_with("head.bias"),
+                "{name}"
+            ),
+            false => assert!(got.data() == tensor.data(), "{name} is not the file's"),
+        }
+    }
+    let head = grown["refinement.head.weight"].data();
+    assert!(head[..8 * 9] == file["refinement.head.weight"].data()[..]);
+    assert!(head[8 * 9..].iter().all(|&w| w == 0.0));
+    let err = Trainer::new(wider(4)).err().expect("a narrower refinement");
     assert!(err.to_string().contains("config differs"), "{err}");
     let without_refinement = TrainArgs {
         refinement_radius: 8,
