@@ -123,7 +123,8 @@ pub struct TrainCliArgs {
     /// Steps between checkpoints [default: 50; a resumed run: its own].
     #[arg(long, value_name = "STEPS")]
     pub checkpoint_every: Option<u64>,
-    /// Steps between validations, 0 for none [default: 100; a resumed run: its own].
+    /// Steps between validations, 0 for none; there is also one at the start and one after the
+    /// last step [default: 100; a resumed run: its own].
     #[arg(long, value_name = "STEPS")]
     pub validate_every: Option<u64>,
     /// Procedural validation scenes [default: 8; a resumed run: its own].

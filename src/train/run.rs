@@ -1,4 +1,5 @@
-//! The run loop: steps, validation every `validate_every` steps, and a checkpoint every
+//! The run loop: steps, validation at the start, every `validate_every` steps and after the
+//! run's last step (when that is not a multiple of `validate_every`), and a checkpoint every
 //! `checkpoint_every` steps, at the end, and when interrupted. A checkpoint is the state file
 //! `state.safetensors` (resumable, [`super::state`]), then the weights alone as
 //! `model.safetensors` (what `dmio infer` reads) and the redrawn `curve.png`; each is replaced
@@ -29,7 +30,9 @@ pub struct ValidationSet {
 pub struct RunOptions {
     /// Steps between checkpoints (0 counts as 1); there is also one at the end and on an interrupt.
     pub checkpoint_every: u64,
-    /// 0 turns validation off.
+    /// Steps between validations; the run also validates at its start and after its last step
+    /// (not where `stop_at` pauses it, so a paused and resumed run validates where the
+    /// uninterrupted run does). 0 turns validation off.
     pub validate_every: u64,
     /// Update iterations at validation.
     pub validate_iters: usize,
@@ -87,7 +90,8 @@ pub fn run(
         curve.step(&stats, seconds)?;
         report(Event::Step(&stats, seconds));
         let done = trainer.steps_done();
-        if options.validate_every > 0 && done.is_multiple_of(options.validate_every) {
+        let last = done == trainer.args.steps;
+        if options.validate_every > 0 && (done.is_multiple_of(options.validate_every) || last) {
             validate_all(trainer, validation, options, &mut curve, report)?;
         }
         let interrupted = interrupt.load(Ordering::SeqCst);

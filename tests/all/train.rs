@@ -6,7 +6,7 @@ use dmio::layers::Module;
 use dmio::tensor::random::{derive_seed, rng, uniform};
 use dmio::tensor::Tensor;
 use dmio::train::args::TrainArgs;
-use dmio::train::run::{run, Event, Outcome, RunOptions};
+use dmio::train::run::{run, Event, Outcome, RunOptions, ValidationSet};
 use dmio::train::source::{Batch, BatchSource};
 use dmio::train::state::load_state;
 use dmio::train::trainer::Trainer;
@@ -168,6 +168,51 @@ fn a_resumed_run_ends_with_the_weights_of_the_uninterrupted_run() {
     );
     assert!(killed_dir.path().join("curve.png").exists());
     assert!(killed_dir.path().join("model.safetensors").exists());
+}
+
+/// The steps at which a 6-step run validates, run straight or paused at `pause`, with
+/// `validate_every` = 4 and one validation set (a pair of the training source's kind).
+fn validated_steps(pause: Option<u64>) -> Vec<u64> {
+    let dir = tempfile::tempdir().unwrap();
+    let sets = [ValidationSet {
+        name: "dots".into(),
+        pairs: vec![source(None).batch(100).unwrap()],
+    }];
+    let never = AtomicBool::new(false);
+    let mut steps = Vec::new();
+    let mut trainer = Trainer::new(args()).unwrap();
+    for stop_at in pause.map(Some).into_iter().chain([None]) {
+        let options = RunOptions {
+            validate_every: 4,
+            ..options(stop_at)
+        };
+        let mut record = |e: Event| {
+            if let Event::Validation(v) = e {
+                steps.push(v.step);
+            }
+        };
+        let src = source(None);
+        run(
+            &mut trainer,
+            &src,
+            &sets,
+            dir.path(),
+            &options,
+            &never,
+            &mut record,
+        )
+        .unwrap();
+    }
+    steps
+}
+
+/// A run validates at its start, every `validate_every` steps and after its last step, also
+/// when that is not a multiple of `validate_every` (6 with 4 here); a pause (`stop_at`) adds
+/// no validation, so the paused run validates where the straight one does.
+#[test]
+fn a_run_validates_after_its_last_step() {
+    assert_eq!(validated_steps(None), [0, 4, 6]);
+    assert_eq!(validated_steps(Some(5)), [0, 4, 6]);
 }
 
 /// A NaN input at step 3 makes the loss NaN: the run stops with an error naming step 3, and the
