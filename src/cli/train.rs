@@ -71,6 +71,11 @@ pub struct TrainCliArgs {
     /// photograph.
     #[arg(long, value_name = "S")]
     pub supersample: Option<usize>,
+    /// Procedural scenes: reduce each view F times (box filter) and enlarge it back (bilinear),
+    /// so that the pairs look like a photograph F times smaller seen with `dmio infer --upscale
+    /// F` (1 to 4, dividing the crop; default 1, off). The ground truth stays exact.
+    #[arg(long, value_name = "F")]
+    pub upscaled: Option<usize>,
     /// Procedural scenes: how far a noise texture's colours span between its two random colours
     /// (default 0.15 1; a low LO gives nearly textureless surfaces, like leaves or painted walls).
     #[arg(long, num_args = 2, value_names = ["LO", "HI"])]
@@ -179,6 +184,7 @@ impl TrainCliArgs {
             a.scenes.shape_aspect = (r[0], r[1]);
         }
         a.scenes.supersample = self.supersample.unwrap_or(a.scenes.supersample);
+        a.scenes.upscaled = self.upscaled.unwrap_or(a.scenes.upscaled);
         if let Some(r) = &self.noise_contrast {
             a.scenes.noise_contrast = (r[0], r[1]);
         }
@@ -236,6 +242,7 @@ impl TrainCliArgs {
             ("--shape-radius", self.shape_radius.is_some()),
             ("--shape-aspect", self.shape_aspect.is_some()),
             ("--supersample", self.supersample.is_some()),
+            ("--upscaled", self.upscaled.is_some()),
             ("--noise-contrast", self.noise_contrast.is_some()),
             ("--init", self.init.is_some()),
             ("--reinit", !self.reinit.is_empty()),

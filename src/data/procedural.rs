@@ -33,6 +33,7 @@
 //! ([`scene_rng`]), so any scene can be made alone, in any order, on any thread, and the same
 //! scene with and without photometric effects has identical geometry.
 
+use super::resize::{box_downscale, resize_bilinear};
 use super::sample::{Batch, StereoSample};
 use super::shapes::{Plane, Shape};
 use super::texture::{uniform, Photos, Texture, TextureParams};
@@ -73,6 +74,12 @@ pub struct SceneParams {
     /// Colour sub-samples per pixel along each axis (1 to 4; see the module documentation).
     /// Default 1.
     pub supersample: usize,
+    /// `F`: each view, after the photometric effects, reduced `F` times by box filtering and
+    /// enlarged back by bilinear interpolation — a photograph `F` times smaller as `dmio infer
+    /// --upscale F` shows it to the network, its fine detail lost and its edges soft. The ground
+    /// truth stays that of the full-size pixel centres. 1 to 4, and `height` and `width` must be
+    /// multiples of it. Default 1 (off).
+    pub upscaled: usize,
     /// Noise and photograph textures.
     pub texture: TextureParams,
     /// Gain, asymmetric colour jitter and sensor noise.
@@ -92,6 +99,7 @@ impl Default for SceneParams {
             shape_aspect: (0.35, 1.0),
             shape_slant: (0.2, 0.2),
             supersample: 1,
+            upscaled: 1,
             texture: TextureParams::default(),
             photometric: Photometric::default(),
         }
@@ -237,9 +245,17 @@ impl SceneGenerator {
         let (mut right, right_layer) = self.render_right(&layers);
         let nonoccluded = nonoccluded(&layers, &left_layer, w);
         self.photometric(&mut left, &mut right, &mut scene_rng(seed, index, 1));
+        let upscaled = |view: Vec<f32>| {
+            let f = self.params.upscaled;
+            let view = Tensor::new(&[3, h, w], view);
+            match f {
+                1 => view,
+                f => resize_bilinear(&box_downscale(&view, f), f as f64, f as f64),
+            }
+        };
         Scene {
-            left: Tensor::new(&[3, h, w], left),
-            right: Tensor::new(&[3, h, w], right),
+            left: upscaled(left),
+            right: upscaled(right),
             disparity: Tensor::new(&[h, w], disparity),
             nonoccluded: Tensor::new(&[h, w], nonoccluded),
             left_layer,
@@ -509,6 +525,10 @@ fn validate(p: &SceneParams) -> Result<(), DataError> {
     }
     if !(1..=4).contains(&p.supersample) {
         return fail("supersample must be 1 to 4");
+    }
+    let f = p.upscaled;
+    if !(1..=4).contains(&f) || p.height % f != 0 || p.width % f != 0 {
+        return fail("upscaled must be 1 to 4 and divide height and width");
     }
     if !range(p.shape_radius) || p.shape_radius.0 <= 0.0 {
         return fail("shape_radius must be a range 0 < lo <= hi");

@@ -80,6 +80,30 @@ pub fn resize_bilinear(map: &Tensor<f32>, s_y: f64, s_x: f64) -> Tensor<f32> {
     reshaped_like(map.shape(), c, h2, w2, out)
 }
 
+/// A `[C, H, W]` or `[H, W]` map reduced by `factor` in both directions by averaging `factor ×
+/// factor` blocks (in `f64`; the last partial row and column of blocks are dropped).
+pub fn box_downscale(map: &Tensor<f32>, factor: usize) -> Tensor<f32> {
+    let (c, h, w) = chw(map.shape(), "box_downscale");
+    let (oh, ow) = (h / factor, w / factor);
+    let data = map.data();
+    let area = (factor * factor) as f64;
+    let out = (0..c * oh * ow)
+        .map(|i| {
+            let (plane, y, x) = (i / (oh * ow), (i / ow) % oh, i % ow);
+            let mut sum = 0.0f64;
+            for dy in 0..factor {
+                let row = (plane * h + y * factor + dy) * w + x * factor;
+                sum += data[row..row + factor]
+                    .iter()
+                    .map(|&v| v as f64)
+                    .sum::<f64>();
+            }
+            (sum / area) as f32
+        })
+        .collect();
+    reshaped_like(map.shape(), c, oh, ow, out)
+}
+
 /// The sparse resize of spec §18.3 (sparse step 3): every valid pixel `(x, y)` (`valid ≥ 0.5`)
 /// with disparity `d` moves to `(round(x·s_x), round(y·s_y))` (halves to even) with value
 /// `d·s_x`, kept only if `0 < x' < W'` and `0 < y' < H'`; later pixels in row-major order

@@ -2,30 +2,19 @@
 //! truth by sampling each block's centre (how `dmio infer/eval --downscale` and the training
 //! validation on quarter-size Aloe see a large pair).
 
+use crate::data::resize;
 use crate::tensor::Tensor;
 
-/// `[1, C, H, W]` reduced by `factor` in both directions by averaging `factor × factor` blocks
-/// (the last partial row and column of blocks are dropped).
+/// `[B, C, H, W]` reduced by `factor` in both directions by averaging `factor × factor` blocks
+/// (the last partial row and column of blocks are dropped; [`resize::box_downscale`]).
 pub fn box_downscale(image: &Tensor<f32>, factor: usize) -> Tensor<f32> {
     let [b, c, h, w] = image
         .shape()
         .try_into()
         .expect("box_downscale: [B, C, H, W]");
-    let (oh, ow) = (h / factor, w / factor);
-    let data = image.data();
-    let area = (factor * factor) as f64;
-    Tensor::from_fn(&[b, c, oh, ow], |i| {
-        let (plane, y, x) = (i / (oh * ow), (i / ow) % oh, i % ow);
-        let mut sum = 0.0f64;
-        for dy in 0..factor {
-            let row = (plane * h + y * factor + dy) * w + x * factor;
-            sum += data[row..row + factor]
-                .iter()
-                .map(|&v| v as f64)
-                .sum::<f64>();
-        }
-        (sum / area) as f32
-    })
+    let reduced = resize::box_downscale(&image.clone().reshaped(&[b * c, h, w]), factor);
+    let (oh, ow) = (reduced.shape()[1], reduced.shape()[2]);
+    reduced.reshaped(&[b, c, oh, ow])
 }
 
 /// A one-channel map `[1, 1, H, W]` reduced by `factor`: each block takes the value of its centre

@@ -102,6 +102,9 @@ pub struct SceneLayout {
     pub shape_aspect: (f64, f64),
     /// [`SceneParams::supersample`]: colour sub-samples per pixel along each axis.
     pub supersample: usize,
+    /// [`SceneParams::upscaled`]: each view reduced this many times and enlarged back, as
+    /// `dmio infer --upscale` shows a photograph that many times smaller.
+    pub upscaled: usize,
     /// [`TextureParams::noise_contrast`]: how far a noise texture's colours span between its two
     /// random colours (0: a uniform surface, textureless like a leaf or a painted wall).
     pub noise_contrast: (f64, f64),
@@ -115,6 +118,7 @@ impl Default for SceneLayout {
             shape_radius: p.shape_radius,
             shape_aspect: p.shape_aspect,
             supersample: p.supersample,
+            upscaled: p.upscaled,
             noise_contrast: p.texture.noise_contrast,
         }
     }
@@ -130,6 +134,7 @@ impl SceneLayout {
             shape_radius: self.shape_radius,
             shape_aspect: self.shape_aspect,
             supersample: self.supersample,
+            upscaled: self.upscaled,
             texture: TextureParams {
                 noise_contrast: self.noise_contrast,
                 ..TextureParams::default()
@@ -219,6 +224,13 @@ impl TrainArgs {
         if !(1..=4).contains(&supersample) {
             return Err(format!("--supersample {supersample}: must be 1 to 4"));
         }
+        let upscaled = self.scenes.upscaled;
+        let (h, w) = self.crop;
+        if !(1..=4).contains(&upscaled) || h % upscaled != 0 || w % upscaled != 0 {
+            return Err(format!(
+                "--upscaled {upscaled}: must be 1 to 4 and divide the crop {h}x{w}"
+            ));
+        }
         let weight = self.matching_loss;
         if !(weight.is_finite() && weight >= 0.0) {
             return Err(format!(
@@ -272,6 +284,7 @@ impl TrainArgs {
                 "shape_radius": [self.scenes.shape_radius.0, self.scenes.shape_radius.1],
                 "shape_aspect": [self.scenes.shape_aspect.0, self.scenes.shape_aspect.1],
                 "supersample": self.scenes.supersample,
+                "upscaled": self.scenes.upscaled,
                 "noise_contrast": [self.scenes.noise_contrast.0, self.scenes.noise_contrast.1],
             },
             "init": self.init.as_ref().map(|p| p.display().to_string()),
@@ -407,7 +420,7 @@ fn string_list(value: &Value, name: &str) -> Result<Vec<String>, String> {
 }
 
 /// Reads the `scenes` object of [`TrainArgs::to_json`] (a run written before `shape_aspect`,
-/// `supersample` and `noise_contrast` existed used their defaults).
+/// `supersample`, `upscaled` and `noise_contrast` existed used their defaults).
 fn scene_layout(value: &Value) -> Result<SceneLayout, String> {
     let bad = || "training settings: bad `scenes`".to_string();
     let defaults = SceneLayout::default();
@@ -425,6 +438,10 @@ fn scene_layout(value: &Value) -> Result<SceneLayout, String> {
         shape_aspect: optional_pair("shape_aspect", defaults.shape_aspect).ok_or_else(bad)?,
         noise_contrast: optional_pair("noise_contrast", defaults.noise_contrast).ok_or_else(bad)?,
         supersample: match &value["supersample"] {
+            Value::Null => 1,
+            v => v.as_u64().ok_or_else(bad)? as usize,
+        },
+        upscaled: match &value["upscaled"] {
             Value::Null => 1,
             v => v.as_u64().ok_or_else(bad)? as usize,
         },

@@ -178,6 +178,9 @@ fn misuse_of_resume_and_out_is_refused() {
     refused(&["--shape-aspect", "0", "1"], "--shape-aspect 0 1");
     refused(&["--supersample", "0"], "--supersample 0");
     refused(&["--supersample", "5"], "--supersample 5");
+    refused(&["--upscaled", "0"], "--upscaled 0");
+    refused(&["--upscaled", "5"], "--upscaled 5");
+    refused(&["--upscaled", "3"], "--upscaled 3");
     refused(
         &["--noise-contrast", "0.5", "0.2"],
         "--noise-contrast 0.5 0.2",

@@ -664,6 +664,77 @@ fn noise_contrast_sets_how_textured_the_surfaces_are() {
     }
 }
 
+/// `upscaled = 2`: each view is the view rendered without it, reduced by averaging 2×2 blocks
+/// and enlarged back by bilinear interpolation at OpenCV's pixel centres (`(x + ½)/2 − ½` in
+/// the reduced image, clamped at the borders), computed here directly in f64; the ground
+/// truth, the masks and the layers are unchanged. Tolerance 1e-3 grey levels: f32 rounding of
+/// values up to 255 and a different summation order.
+#[test]
+fn upscaled_scenes_are_reduced_and_enlarged_back_with_the_same_geometry() {
+    let plain_params = SceneParams {
+        height: 24,
+        width: 40,
+        ..SceneParams::default()
+    };
+    let params = SceneParams {
+        upscaled: 2,
+        ..plain_params.clone()
+    };
+    let photos = Photos::none();
+    let scene = generator(params, photos.clone()).scene(3, 1);
+    let plain = generator(plain_params, photos).scene(3, 1);
+    assert_eq!(scene.layers, plain.layers);
+    assert_eq!(scene.disparity, plain.disparity);
+    assert_eq!(scene.nonoccluded, plain.nonoccluded);
+    let (h, w) = (24, 40);
+    for (got, full) in [(&scene.left, &plain.left), (&scene.right, &plain.right)] {
+        let full = full.data();
+        let reduced = |c: usize, y: usize, x: usize| -> f64 {
+            let at = |dy: usize, dx: usize| f64::from(full[(c * h + 2 * y + dy) * w + 2 * x + dx]);
+            (at(0, 0) + at(0, 1) + at(1, 0) + at(1, 1)) / 4.0
+        };
+        let taps = |i: usize, n: usize| -> (usize, usize, f64) {
+            let p = ((i as f64 + 0.5) / 2.0 - 0.5).max(0.0);
+            let i0 = (p.floor() as usize).min(n - 1);
+            let frac = if i0 + 1 < n { p - i0 as f64 } else { 0.0 };
+            (i0, (i0 + 1).min(n - 1), frac)
+        };
+        let mut changed = 0;
+        for c in 0..3 {
+            for y in 0..h {
+                let (y0, y1, fy) = taps(y, h / 2);
+                for x in 0..w {
+                    let (x0, x1, fx) = taps(x, w / 2);
+                    let top = reduced(c, y0, x0) * (1.0 - fx) + reduced(c, y0, x1) * fx;
+                    let bottom = reduced(c, y1, x0) * (1.0 - fx) + reduced(c, y1, x1) * fx;
+                    let want = top * (1.0 - fy) + bottom * fy;
+                    let i = (c * h + y) * w + x;
+                    let value = f64::from(got.data()[i]);
+                    assert!(
+                        (value - want).abs() <= 1e-3,
+                        "{c} {y} {x}: {value} vs {want}"
+                    );
+                    changed += usize::from((value - f64::from(full[i])).abs() > 1.0);
+                }
+            }
+        }
+        assert!(
+            changed > h * w / 20,
+            "only {changed} values changed by the blur"
+        );
+    }
+    for (upscaled, height) in [(0, 24), (5, 40), (3, 32)] {
+        let bad = SceneParams {
+            upscaled,
+            height,
+            width: 48,
+            ..SceneParams::default()
+        };
+        let err = SceneGenerator::new(bad, Photos::none()).unwrap_err();
+        assert!(err.0.contains("upscaled"), "{err}");
+    }
+}
+
 /// Bad parameters are errors that name the field.
 #[test]
 fn invalid_parameters_are_reported() {

@@ -318,6 +318,7 @@ fn a_fine_tuning_stage_starts_from_the_given_weights() {
             shape_radius: (0.1, 0.7),
             shape_aspect: (0.1, 0.9),
             supersample: 2,
+            upscaled: 2,
             noise_contrast: (0.0, 0.5),
         },
         ..args()
@@ -353,10 +354,12 @@ fn a_fine_tuning_stage_starts_from_the_given_weights() {
     let mut older = stage_args.to_json();
     let scenes = older["scenes"].as_object_mut().unwrap();
     assert!(scenes.remove("supersample").is_some());
+    assert!(scenes.remove("upscaled").is_some());
     assert!(scenes.remove("shape_aspect").is_some());
     assert!(scenes.remove("noise_contrast").is_some());
     let back = TrainArgs::from_json(&older).unwrap();
     assert_eq!(back.scenes.supersample, 1);
+    assert_eq!(back.scenes.upscaled, 1);
     assert_eq!(
         back.scenes.shape_aspect,
         SceneLayout::default().shape_aspect
