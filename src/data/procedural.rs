@@ -527,7 +527,7 @@ fn validate(p: &SceneParams) -> Result<(), DataError> {
         return fail("supersample must be 1 to 4");
     }
     let f = p.upscaled;
-    if !(1..=4).contains(&f) || p.height % f != 0 || p.width % f != 0 {
+    if !(1..=4).contains(&f) || !p.height.is_multiple_of(f) || !p.width.is_multiple_of(f) {
         return fail("upscaled must be 1 to 4 and divide height and width");
     }
     if !range(p.shape_radius) || p.shape_radius.0 <= 0.0 {

@@ -226,7 +226,10 @@ impl TrainArgs {
         }
         let upscaled = self.scenes.upscaled;
         let (h, w) = self.crop;
-        if !(1..=4).contains(&upscaled) || h % upscaled != 0 || w % upscaled != 0 {
+        if !(1..=4).contains(&upscaled)
+            || !h.is_multiple_of(upscaled)
+            || !w.is_multiple_of(upscaled)
+        {
             return Err(format!(
                 "--upscaled {upscaled}: must be 1 to 4 and divide the crop {h}x{w}"
             ));
