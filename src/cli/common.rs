@@ -102,7 +102,7 @@ pub struct ModelArgs {
     #[arg(long, value_name = "U", default_value_t = 1)]
     pub upscale: usize,
     /// Run the network's refinement this many times, each pass on the previous one's answer,
-    /// 1 to 8 (default: the config's). Needs a network with a refinement.
+    /// 1 to 16 (default: the config's). Needs a network with a refinement.
     #[arg(long, value_name = "P")]
     pub refinement_passes: Option<usize>,
     /// No progress bar.

@@ -146,7 +146,7 @@ pub const DEFAULT_CANDIDATE_RADIUS: usize = 4;
 pub const DEFAULT_PASSES: usize = 1;
 
 /// The most refinement passes that `dmio train`, `infer` and `eval` accept.
-pub const MAX_PASSES: usize = 8;
+pub const MAX_PASSES: usize = 16;
 
 /// The candidates' offsets from the disparity enter the network divided by this.
 pub const OFFSET_SCALE: f64 = 4.0;

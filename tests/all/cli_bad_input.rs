@@ -462,10 +462,12 @@ fn bad_upscale_factors() {
 #[test]
 fn bad_refinement_passes() {
     let c = Case::new();
-    for p in ["0", "9"] {
+    for p in ["0", "17"] {
         c.fails(
             &infer("@l.png", "@r.png", &["--refinement-passes", p]),
-            &[&format!("--refinement-passes {p}: must be between 1 and 8")],
+            &[&format!(
+                "--refinement-passes {p}: must be between 1 and 16"
+            )],
         );
     }
     // The case's checkpoint is the tiny preset, which has no refinement.

@@ -509,8 +509,8 @@ fn a_stage_can_add_a_refinement_to_a_trained_network() {
     assert!(err.to_string().contains("--refinement-radius"), "{err}");
     for (refinement, passes, problem) in [
         (0, 2, "needs --refinement"),
-        (8, 0, "1 to 8"),
-        (8, 9, "1 to 8"),
+        (8, 0, "1 to 16"),
+        (8, 17, "1 to 16"),
     ] {
         let bad = TrainArgs {
             refinement,
