@@ -116,7 +116,7 @@ pub struct TrainCliArgs {
     #[arg(long, value_name = "PIXELS")]
     pub refinement_radius: Option<usize>,
     /// Run the refinement this many times, each pass on the previous one's answer (default 1,
-    /// at most 8); with --init it may differ from the file's.
+    /// at most 16); with --init it may differ from the file's.
     #[arg(long, value_name = "P")]
     pub refinement_passes: Option<usize>,
     /// Output folder (created; must not hold a run already).
