@@ -3,6 +3,7 @@
 
 use crate::dmio::bundled::bundled_file;
 use crate::dmio::config::Config;
+use crate::dmio::enlarge::{AutoUpscale, MAX_UPSCALE};
 use crate::dmio::model::Dmio;
 use crate::dmio::refinement::MAX_PASSES;
 use crate::eval::downscale::box_downscale;
@@ -98,9 +99,13 @@ pub struct ModelArgs {
     /// deep, and bring its disparity back to the pair's size (bilinear, divided by U): finer
     /// 1/4-resolution features for small structures. 1 to 4. With --max-disp M/U (M the
     /// config's) the volume keeps the depth the network was trained with, which can be more
-    /// accurate when the pair's disparities fit in M/U.
-    #[arg(long, value_name = "U", default_value_t = 1)]
-    pub upscale: usize,
+    /// accurate when the pair's disparities fit in M/U. `auto`: a first run at the pair's size,
+    /// then, if its disparities leave room, a second run enlarged by the largest U whose
+    /// disparities still fit the volume's depth M (its 99th percentile times U at most 0.8·M,
+    /// a rule chosen on procedural scenes: `examples/autoscale.rs`) and whose enlarged pair
+    /// has at most 2²¹ pixels.
+    #[arg(long, value_name = "U|auto", default_value = "1")]
+    pub upscale: Upscale,
     /// Run the network's refinement this many times, each pass on the previous one's answer,
     /// 1 to 16 (default: the config's). Needs a network with a refinement.
     #[arg(long, value_name = "P")]
@@ -116,12 +121,63 @@ pub struct Model {
     pub net: Dmio<f32>,
     /// Update iterations per pair: `--iters`, or the config's `infer_iters`.
     pub iters: usize,
-    /// The factor `U` the pair is enlarged by before the network runs (`--upscale`, 1 to 4).
-    pub upscale: usize,
+    /// How the pair is enlarged before the network runs (`--upscale`).
+    pub upscale: Upscale,
 }
 
-/// The largest `--upscale` factor.
-pub const MAX_UPSCALE: usize = 4;
+/// `--upscale`: a fixed factor, or the rule of [`AUTO_UPSCALE`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Upscale {
+    /// The pair enlarged `U` times, the cost volume `U` times as deep (1: as given).
+    Fixed(usize),
+    /// A first run at the pair's size, then one enlarged as [`AUTO_UPSCALE`] picks, the cost
+    /// volume as deep as the config says, in enlarged pixels.
+    Auto,
+}
+
+/// The rule of `--upscale auto`, chosen on procedural scenes (`examples/autoscale.rs`).
+pub const AUTO_UPSCALE: AutoUpscale = AutoUpscale {
+    quantile: 0.99,
+    fill: 0.8,
+    max_pixels: MAX_AUTO_PIXELS,
+};
+
+/// The most pixels `--upscale auto` enlarges a pair to: 2²¹, about 1450 × 1450 (the bundled model
+/// takes about 2 KiB per pixel, so some 4 GiB).
+pub const MAX_AUTO_PIXELS: usize = 1 << 21;
+
+impl std::str::FromStr for Upscale {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "auto" => Ok(Self::Auto),
+            _ => s
+                .parse()
+                .map(Self::Fixed)
+                .map_err(|_| format!("{s:?} is neither a factor (1 to {MAX_UPSCALE}) nor auto")),
+        }
+    }
+}
+
+impl fmt::Display for Upscale {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Fixed(u) => write!(f, "{u}"),
+            Self::Auto => f.write_str("auto"),
+        }
+    }
+}
+
+impl Upscale {
+    /// How many times deeper than configured the cost volume is (auto: not deeper).
+    fn depth_factor(self) -> usize {
+        match self {
+            Self::Fixed(u) => u,
+            Self::Auto => 1,
+        }
+    }
+}
 
 /// Fields of a config that do not change the network a checkpoint holds: the preset's name, the
 /// training-only settings and the run-time defaults (`--iters`, `--max-disp`,
@@ -180,12 +236,14 @@ impl ModelArgs {
         if let Some(n) = self.iters {
             check_iters(n)?;
         }
-        let u = self.upscale;
-        if !(1..=MAX_UPSCALE).contains(&u) {
-            return Err(CliError::input(format!(
-                "--upscale {u}: the factor must be between 1 and {MAX_UPSCALE}"
-            )));
+        if let Upscale::Fixed(u) = self.upscale {
+            if !(1..=MAX_UPSCALE).contains(&u) {
+                return Err(CliError::input(format!(
+                    "--upscale {u}: the factor must be between 1 and {MAX_UPSCALE}"
+                )));
+            }
         }
+        let u = self.upscale.depth_factor();
         // The network's cost volume is `M·U` deep, which its 1/32-resolution stages must divide.
         match self.max_disp {
             Some(m) if m == 0 || !(m * u).is_multiple_of(32) => {
@@ -267,7 +325,7 @@ impl ModelArgs {
         if let Some(m) = self.max_disp {
             config.max_disp = m;
         }
-        config.max_disp *= self.upscale;
+        config.max_disp *= self.upscale.depth_factor();
         if let Some(passes) = self.refinement_passes {
             if config.refinement == 0 {
                 return Err(CliError::input(format!(

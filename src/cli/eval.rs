@@ -3,6 +3,7 @@
 
 use super::common::{
     check_downscale, downscale_pair, read_pair, size_of, CliError, Model, ModelArgs, RunClock,
+    Upscale,
 };
 use super::infer::{describe, run_network, OutputArgs};
 use super::pipeline::Stage;
@@ -224,7 +225,8 @@ pub fn run(args: &EvalArgs) -> Result<(), CliError> {
             let pair = read_sample(&l, &r, &g, format, args.mask.as_deref(), args.downscale)?;
             let model = args.model.load()?;
             let mut progress = Progress::new(Stage::count(model.iters), args.model.quiet);
-            let pred = run_network(&model, &pair.left, &pair.right, &progress, "", &mut clock);
+            let (pred, used) =
+                run_network(&model, &pair.left, &pair.right, &progress, "", &mut clock);
             progress.finish();
             let protocol = Protocol::of(None);
             let metrics = counts(&protocol, &pred, &pair).metrics();
@@ -244,7 +246,11 @@ pub fn run(args: &EvalArgs) -> Result<(), CliError> {
                 "mask": args.mask.as_ref().map(|m| m.display().to_string()),
                 "iters": model.iters,
                 "downscale": args.downscale,
-                "upscale": model.upscale,
+                "upscale": match model.upscale {
+                    Upscale::Fixed(u) => json!(u),
+                    Upscale::Auto => json!("auto"),
+                },
+                "upscale_used": used,
                 "seconds": clock.total(),
             });
             report(
@@ -284,7 +290,7 @@ fn run_dataset(
         } = s;
         let pair = read_sample(left, right, gt, Some(*gt_format), mask.as_deref(), 1)?;
         let prefix = format!("[{}/{}] {name}: ", i + 1, samples.len());
-        let pred = run_network(&model, &pair.left, &pair.right, &progress, &prefix, clock);
+        let (pred, _) = run_network(&model, &pair.left, &pair.right, &progress, &prefix, clock);
         per_image.push((name.clone(), counts(&protocol, &pred, &pair)));
     }
     progress.finish();

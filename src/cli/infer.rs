@@ -3,11 +3,11 @@
 
 use super::common::{
     check_downscale, check_outputs, downscale_pair, read_pair, size_of, CliError, Model, ModelArgs,
-    RunClock,
+    RunClock, Upscale, AUTO_UPSCALE,
 };
 use super::pipeline::{infer_staged, Stage};
 use super::progress::Progress;
-use crate::data::resize::resize_bilinear;
+use crate::dmio::enlarge::{resize_map, shrink_disparity};
 use crate::io::colormap::write_color_png;
 use crate::io::{write_kitti_png, write_pfm, IoError};
 use crate::tensor::Tensor;
@@ -109,7 +109,8 @@ pub struct InferArgs {
 }
 
 /// Runs the network on one pair with a progress bar over its stages; `prefix` goes in front of
-/// each stage label (e.g. the sample's name). The time counts as network time.
+/// each stage label (e.g. the sample's name). The time counts as network time. Returns the
+/// disparity and the enlargement it was run at (with `--upscale auto`, the one chosen).
 pub fn run_network(
     model: &Model,
     left: &Tensor<f32>,
@@ -117,35 +118,40 @@ pub fn run_network(
     progress: &Progress,
     prefix: &str,
     clock: &mut RunClock,
-) -> Tensor<f32> {
-    let mut on_stage = |stage: Stage, done: bool| match done {
-        true => progress.step(),
-        false => progress.stage(format!("{prefix}{}", stage.label())),
+) -> (Tensor<f32>, usize) {
+    let mut run_at = |u: usize| {
+        let mut on_stage = |stage: Stage, done: bool| match done {
+            true => progress.step(),
+            false => progress.stage(format!("{prefix}{}", stage.label())),
+        };
+        if u == 1 {
+            return clock
+                .network(|| infer_staged(&model.net, left, right, model.iters, &mut on_stage));
+        }
+        let (big_left, big_right) = (resize_map(left, u as f64), resize_map(right, u as f64));
+        let big = clock.network(|| {
+            infer_staged(
+                &model.net,
+                &big_left,
+                &big_right,
+                model.iters,
+                &mut on_stage,
+            )
+        });
+        shrink_disparity(&big, u)
     };
-    let u = model.upscale;
-    if u == 1 {
-        return clock.network(|| infer_staged(&model.net, left, right, model.iters, &mut on_stage));
+    match model.upscale {
+        Upscale::Fixed(u) => (run_at(u), u),
+        Upscale::Auto => {
+            let first = run_at(1);
+            let u = AUTO_UPSCALE.choose(&first, model.net.config.max_disp);
+            if u == 1 {
+                return (first, 1);
+            }
+            progress.extend(Stage::count(model.iters));
+            (run_at(u), u)
+        }
     }
-    let (big_left, big_right) = (enlarge(left, u as f64), enlarge(right, u as f64));
-    let big = clock.network(|| {
-        infer_staged(
-            &model.net,
-            &big_left,
-            &big_right,
-            model.iters,
-            &mut on_stage,
-        )
-    });
-    // [1, 1, U·H, U·W] → [1, 1, H, W]: sampled back and in the pair's pixels.
-    enlarge(&big, 1.0 / u as f64).map(|d| d / u as f32)
-}
-
-/// A `[1, C, H, W]` map resized by `factor` in both directions (bilinear, [`resize_bilinear`]).
-fn enlarge(map: &Tensor<f32>, factor: f64) -> Tensor<f32> {
-    let [_, c, h, w] = map.shape().try_into().expect("[1, C, H, W]");
-    let resized = resize_bilinear(&map.clone().reshaped(&[c, h, w]), factor, factor);
-    let (h2, w2) = (resized.shape()[1], resized.shape()[2]);
-    resized.reshaped(&[1, c, h2, w2])
 }
 
 /// The range line of a disparity map.
@@ -176,8 +182,11 @@ pub fn run(args: &InferArgs) -> Result<(), CliError> {
     let (left, right) = downscale_pair(pair, args.downscale, &args.left)?;
     let model = args.model.load()?;
     let mut progress = Progress::new(super::pipeline::Stage::count(model.iters), args.model.quiet);
-    let disp = run_network(&model, &left, &right, &progress, "", &mut clock);
+    let (disp, u) = run_network(&model, &left, &right, &progress, "", &mut clock);
     progress.finish();
+    if model.upscale == Upscale::Auto {
+        println!("--upscale auto: ran at U = {u}");
+    }
     println!("{}", describe(&disp));
     for line in args.output.write(&disp)? {
         println!("{line}");

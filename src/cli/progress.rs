@@ -55,6 +55,11 @@ impl Progress {
         self.bar.set_message(message.into());
     }
 
+    /// `steps` more steps to go (a run that turned out longer than planned).
+    pub fn extend(&self, steps: u64) {
+        self.bar.inc_length(steps);
+    }
+
     /// One step done.
     pub fn step(&self) {
         self.bar.inc(1);

@@ -457,6 +457,14 @@ fn bad_upscale_factors() {
             )],
         );
     }
+    // A word that is not `auto` is refused by the argument parser, whose message (clap's) has
+    // a second line pointing to --help.
+    let (code, _, stderr) = c.run(&infer("@l.png", "@r.png", &["--upscale", "twice"]));
+    assert_eq!(code, Some(2), "{stderr}");
+    assert!(
+        stderr.contains("\"twice\" is neither a factor (1 to 4) nor auto"),
+        "{stderr}"
+    );
 }
 
 #[test]

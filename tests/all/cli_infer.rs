@@ -419,3 +419,79 @@ fn gray_and_16_bit_inputs_bare_state_dicts_and_overrides() {
     assert_eq!(bits(&got), bits(&want_wide));
     assert_ne!(bits(&got), bits(&want), "--max-disp changed nothing");
 }
+
+/// The rule `--upscale auto` documents, written out again: the 99th percentile `q` of the first
+/// answer (the element of rank ⌊0.99·(n−1)⌋), and the largest `U ≤ 4` with `U · q ≤ 0.8 · M`
+/// (the cap on the enlarged pixels, 2²¹, is far above these pairs).
+fn documented_auto_factor(first: &Tensor<f32>, max_disp: f32) -> usize {
+    let mut sorted = first.data().to_vec();
+    sorted.sort_by(f32::total_cmp);
+    let q = sorted[(0.99 * (sorted.len() - 1) as f64) as usize];
+    (2..=4)
+        .rev()
+        .find(|&u| u as f32 * q <= 0.8 * max_disp)
+        .unwrap_or(1)
+}
+
+/// `--upscale auto` with the bundled model on Aloe at 1/16 of its size (80×69, disparities up to
+/// 13 px, so an enlargement fits): it reports the factor the documented rule picks from the answer
+/// at the pair's own size, and writes what `--upscale U --max-disp 96/U` writes (the same network,
+/// its volume 96 enlarged pixels deep), bit for bit.
+#[test]
+fn upscale_auto_enlarges_by_the_rule_s_factor() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = |n: &str| dir.path().join(n).to_string_lossy().into_owned();
+    let aloe = |n: &str| {
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("assets/aloe")
+            .join(n)
+            .to_string_lossy()
+            .into_owned()
+    };
+    let (l, r) = (aloe("aloeL.jpg"), aloe("aloeR.jpg"));
+    let run = |extra: &[&str], name: &str| {
+        let common = ["infer", "--left", &l, "--right", &r, "--downscale", "16"];
+        let d = out(name);
+        let stdout = ok(&dmio(
+            &[&common[..], &["--quiet", "--out", &d], extra].concat(),
+        ));
+        (stdout, read_pfm(Path::new(&d)))
+    };
+    let (_, first) = run(&[], "first.pfm");
+    let u = documented_auto_factor(&first, 96.0);
+    assert!(
+        u > 1,
+        "the rule kept U = 1 on a pair with disparities up to 13 px"
+    );
+    let (stdout, auto) = run(&["--upscale", "auto"], "auto.pfm");
+    assert!(
+        stdout.contains(&format!("--upscale auto: ran at U = {u}")),
+        "{stdout}"
+    );
+    let max_disp = (96 / u).to_string();
+    let (_, fixed) = run(
+        &["--upscale", &u.to_string(), "--max-disp", &max_disp],
+        "fixed.pfm",
+    );
+    assert_eq!(bits(&auto), bits(&fixed));
+    assert_ne!(bits(&auto), bits(&first));
+}
+
+/// Where the first answer leaves no room (an untrained network's disparities spread over the
+/// whole volume), `--upscale auto` keeps it: the answer of `Dmio::infer`, bit for bit.
+#[test]
+fn upscale_auto_keeps_the_first_answer_when_nothing_fits() {
+    let (dir, l, r) = pair_on_disk(64, 96, 25);
+    let net = Dmio::<f32>::new(Config::tiny(), 4);
+    net.save(dir.path().join("w.safetensors")).unwrap();
+    net.set_training(false);
+    let want = net.infer(&l, &r, 2);
+    assert_eq!(documented_auto_factor(&want, 96.0), 1);
+    let d = dir.path().join("d.pfm").to_string_lossy().into_owned();
+    let stdout = infer_in(
+        dir.path(),
+        &["--iters", "2", "--upscale", "auto", "--out", &d],
+    );
+    assert!(stdout.contains("--upscale auto: ran at U = 1"), "{stdout}");
+    assert_eq!(bits(&read_pfm(Path::new(&d))), bits(&want));
+}
