@@ -101,7 +101,7 @@ pub struct ModelArgs {
     /// config's) the volume keeps the depth the network was trained with, which can be more
     /// accurate when the pair's disparities fit in M/U. `auto`: a first run at the pair's size,
     /// then, if its disparities leave room, a second run enlarged by the largest U whose
-    /// disparities still fit the volume's depth M (its 99th percentile times U at most 0.8·M,
+    /// disparities still fit the volume's depth M (its 95th percentile times U at most 0.9·M,
     /// a rule chosen on procedural scenes: `examples/autoscale.rs`) and whose enlarged pair
     /// has at most 2²¹ pixels.
     #[arg(long, value_name = "U|auto", default_value = "1")]
@@ -137,8 +137,8 @@ pub enum Upscale {
 
 /// The rule of `--upscale auto`, chosen on procedural scenes (`examples/autoscale.rs`).
 pub const AUTO_UPSCALE: AutoUpscale = AutoUpscale {
-    quantile: 0.99,
-    fill: 0.8,
+    quantile: 0.95,
+    fill: 0.9,
     max_pixels: MAX_AUTO_PIXELS,
 };
 

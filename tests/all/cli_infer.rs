@@ -420,16 +420,16 @@ fn gray_and_16_bit_inputs_bare_state_dicts_and_overrides() {
     assert_ne!(bits(&got), bits(&want), "--max-disp changed nothing");
 }
 
-/// The rule `--upscale auto` documents, written out again: the 99th percentile `q` of the first
-/// answer (the element of rank ⌊0.99·(n−1)⌋), and the largest `U ≤ 4` with `U · q ≤ 0.8 · M`
+/// The rule `--upscale auto` documents, written out again: the 95th percentile `q` of the first
+/// answer (the element of rank ⌊0.95·(n−1)⌋), and the largest `U ≤ 4` with `U · q ≤ 0.9 · M`
 /// (the cap on the enlarged pixels, 2²¹, is far above these pairs).
 fn documented_auto_factor(first: &Tensor<f32>, max_disp: f32) -> usize {
     let mut sorted = first.data().to_vec();
     sorted.sort_by(f32::total_cmp);
-    let q = sorted[(0.99 * (sorted.len() - 1) as f64) as usize];
+    let q = sorted[(0.95 * (sorted.len() - 1) as f64) as usize];
     (2..=4)
         .rev()
-        .find(|&u| u as f32 * q <= 0.8 * max_disp)
+        .find(|&u| u as f32 * q <= 0.9 * max_disp)
         .unwrap_or(1)
 }
 
