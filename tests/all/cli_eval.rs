@@ -350,3 +350,33 @@ fn aloe_demo_on_a_half_size_crop() {
     let lib = read_disparity(&p("gt.png"), GtFormat::Kitti16).unwrap();
     assert_eq!(lib.disp.shape(), &[1, 1, h as usize, w as usize]);
 }
+
+/// `dmio eval --upscale auto` reports the rule (`"upscale": "auto"`) and the factor it ran at
+/// (`"upscale_used"`), the one `dmio infer --upscale auto` prints for the same pair (the bundled
+/// model on Aloe at 1/16 of its size, where an enlargement fits), and writes the same disparity.
+#[test]
+fn eval_reports_the_enlargement_upscale_auto_picked() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n);
+    let (l, r, gt) = (aloe("aloeL.jpg"), aloe("aloeR.jpg"), aloe("aloeGT.png"));
+    let pair = ["--left", s(&l), "--right", s(&r), "--downscale", "16"];
+    let auto = ["--upscale", "auto", "--quiet"];
+    let infer = run(&[&["infer"], &pair[..], &auto, &["--out", s(&p("i.pfm"))]].concat());
+    assert!(infer.status.success(), "{infer:?}");
+    let stdout = String::from_utf8_lossy(&infer.stdout);
+    let prefix = "--upscale auto: ran at U = ";
+    let line = stdout.lines().find(|l| l.starts_with(prefix));
+    let u: u64 = line.expect(&stdout)[prefix.len()..].parse().unwrap();
+    let eval = run(&[
+        &["eval"],
+        &pair[..],
+        &auto,
+        &["--gt", s(&gt), "--out", s(&p("e.pfm"))],
+    ]
+    .concat());
+    assert!(eval.status.success(), "{eval:?}");
+    let json = last_json(&eval.stdout);
+    assert_eq!(json["upscale"], "auto");
+    assert_eq!(json["upscale_used"], u);
+    assert_eq!(read_pfm_by_hand(&p("e.pfm")), read_pfm_by_hand(&p("i.pfm")));
+}
