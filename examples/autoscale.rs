@@ -1,6 +1,6 @@
 //! Choosing `--upscale auto`'s rule on procedural scenes, not on Aloe (issue 8): how much a test-time
 //! enlargement `U` helps a pair whose disparities fill only part of the cost volume, and which
-//! rule ([`AutoUpscale`]: a quantile of the first answer, a share of the depth) picks it best.
+//! rule ([`AutoScale`]: a quantile of the first answer, a share of the depth) picks it best.
 //!
 //! Two sets of validation-seed scenes. **Small photographs**: rendered at 256×512 with
 //! disparities up to `D` (60 … 160 px), then reduced twice (box filter; the ground truth takes
@@ -20,7 +20,7 @@
 mod model;
 
 use dmio::data::{Batch, Photos, SceneGenerator, SceneParams};
-use dmio::dmio::enlarge::{quantile, AutoUpscale, MAX_UPSCALE};
+use dmio::dmio::rescale::{quantile, AutoScale, MAX_UPSCALE};
 use dmio::eval::downscale::{box_downscale, downscale_ground_truth};
 use dmio::tensor::Tensor;
 use dmio::train::validation::VALIDATION_SEED;
@@ -102,12 +102,12 @@ fn pooled(scenes: &[Scene], pick: impl Fn(&Scene) -> usize) -> f64 {
 
 /// The `U` a rule picks from a scene's first-answer quantile (index `qi`).
 fn rule_pick(s: &Scene, qi: usize, fill: f64, max_disp: usize) -> usize {
-    let rule = AutoUpscale {
+    let rule = AutoScale {
         quantile: QUANTILES[qi],
         fill,
         max_pixels: usize::MAX,
     };
-    rule.choose(&Tensor::new(&[1], vec![s.quantiles[qi] as f32]), max_disp)
+    rule.enlargement(&Tensor::new(&[1], vec![s.quantiles[qi] as f32]), max_disp)
 }
 
 fn main() -> Result<(), Box<dyn Error>> {

@@ -3,9 +3,9 @@
 
 use crate::dmio::bundled::bundled_file;
 use crate::dmio::config::Config;
-use crate::dmio::enlarge::{AutoUpscale, MAX_UPSCALE};
 use crate::dmio::model::Dmio;
 use crate::dmio::refinement::MAX_PASSES;
+use crate::dmio::rescale::{coarse_factor, AutoScale, MAX_UPSCALE};
 use crate::eval::downscale::box_downscale;
 use crate::io::{check_output_path, read_image, IoError};
 use crate::layers::checkpoint::load_checkpoint_file;
@@ -105,7 +105,7 @@ pub struct ModelArgs {
     /// a rule chosen on procedural scenes: `examples/autoscale.rs`) and whose enlarged pair
     /// has at most 2²¹ pixels.
     #[arg(long, value_name = "U|auto", default_value = "1")]
-    pub upscale: Upscale,
+    pub upscale: Factor,
     /// Run the network's refinement this many times, each pass on the previous one's answer,
     /// 1 to 16 (default: the config's). Needs a network with a refinement.
     #[arg(long, value_name = "P")]
@@ -122,31 +122,38 @@ pub struct Model {
     /// Update iterations per pair: `--iters`, or the config's `infer_iters`.
     pub iters: usize,
     /// How the pair is enlarged before the network runs (`--upscale`).
-    pub upscale: Upscale,
+    pub upscale: Factor,
 }
 
-/// `--upscale`: a fixed factor, or the rule of [`AUTO_UPSCALE`].
+/// `--upscale` or `--downscale`: a fixed factor, or the rule of [`AUTO_SCALE`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Upscale {
-    /// The pair enlarged `U` times, the cost volume `U` times as deep (1: as given).
+pub enum Factor {
+    /// The pair enlarged (`--upscale`; the cost volume as many times as deep) or reduced
+    /// (`--downscale`) this many times; 1: as given.
     Fixed(usize),
-    /// A first run at the pair's size, then one enlarged as [`AUTO_UPSCALE`] picks, the cost
-    /// volume as deep as the config says, in enlarged pixels.
+    /// `--upscale`: a first run at the pair's size, then one enlarged as [`AUTO_SCALE`] picks,
+    /// the cost volume as deep as the config says, in enlarged pixels. `--downscale`: a run at
+    /// the [`coarse_factor`] reduction, then one reduced as [`AUTO_SCALE`] picks.
     Auto,
 }
 
-/// The rule of `--upscale auto`, chosen on procedural scenes (`examples/autoscale.rs`).
-pub const AUTO_UPSCALE: AutoUpscale = AutoUpscale {
+/// The rule of `--upscale auto` and `--downscale auto`, chosen on procedural scenes
+/// (`examples/autoscale.rs`).
+pub const AUTO_SCALE: AutoScale = AutoScale {
     quantile: 0.95,
     fill: 0.9,
     max_pixels: MAX_AUTO_PIXELS,
 };
 
-/// The most pixels `--upscale auto` enlarges a pair to: 2²¹, about 1450 × 1450 (the bundled model
-/// takes about 2 KiB per pixel, so some 4 GiB).
+/// The most pixels `--upscale auto` enlarges a pair to, and `--downscale auto` leaves it: 2²¹,
+/// about 1450 × 1450 (the bundled model takes about 2 KiB per pixel, so some 4 GiB).
 pub const MAX_AUTO_PIXELS: usize = 1 << 21;
 
-impl std::str::FromStr for Upscale {
+/// The most pixels of the coarse run of `--downscale auto`: 2¹⁶, about 256 × 256 (a fraction of
+/// a second with the bundled model).
+pub const COARSE_PIXELS: usize = 1 << 16;
+
+impl std::str::FromStr for Factor {
     type Err = String;
 
     fn from_str(s: &str) -> Result<Self, String> {
@@ -155,12 +162,12 @@ impl std::str::FromStr for Upscale {
             _ => s
                 .parse()
                 .map(Self::Fixed)
-                .map_err(|_| format!("{s:?} is neither a factor (1 to {MAX_UPSCALE}) nor auto")),
+                .map_err(|_| format!("{s:?} is neither a whole factor nor auto")),
         }
     }
 }
 
-impl fmt::Display for Upscale {
+impl fmt::Display for Factor {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             Self::Fixed(u) => write!(f, "{u}"),
@@ -169,7 +176,15 @@ impl fmt::Display for Upscale {
     }
 }
 
-impl Upscale {
+impl Model {
+    /// The largest disparity the cost volume holds in the pixels of the pair as given: the
+    /// config's depth, divided by a fixed `--upscale` factor that deepened it.
+    pub fn pair_depth(&self) -> usize {
+        self.net.config.max_disp / self.upscale.depth_factor()
+    }
+}
+
+impl Factor {
     /// How many times deeper than configured the cost volume is (auto: not deeper).
     fn depth_factor(self) -> usize {
         match self {
@@ -236,7 +251,7 @@ impl ModelArgs {
         if let Some(n) = self.iters {
             check_iters(n)?;
         }
-        if let Upscale::Fixed(u) = self.upscale {
+        if let Factor::Fixed(u) = self.upscale {
             if !(1..=MAX_UPSCALE).contains(&u) {
                 return Err(CliError::input(format!(
                     "--upscale {u}: the factor must be between 1 and {MAX_UPSCALE}"
@@ -429,14 +444,30 @@ pub fn downscale_pair(
 /// The largest `--downscale` factor.
 pub const MAX_DOWNSCALE: usize = 16;
 
-/// `--downscale K` is allowed (1 to [`MAX_DOWNSCALE`]).
-pub fn check_downscale(k: usize) -> Result<(), CliError> {
-    match (1..=MAX_DOWNSCALE).contains(&k) {
-        true => Ok(()),
-        false => Err(CliError::input(format!(
+/// `--downscale K` is allowed (1 to [`MAX_DOWNSCALE`], or auto).
+pub fn check_downscale(k: Factor) -> Result<(), CliError> {
+    match k {
+        Factor::Fixed(k) if !(1..=MAX_DOWNSCALE).contains(&k) => Err(CliError::input(format!(
             "--downscale {k}: the factor must be between 1 and {MAX_DOWNSCALE}"
         ))),
+        _ => Ok(()),
     }
+}
+
+/// The largest reduction of an `H × W` pair that leaves both sides at least [`MIN_SIDE`] (at
+/// most [`MAX_DOWNSCALE`]; 1 for a pair at the minimum already).
+pub fn max_downscale(h: usize, w: usize) -> usize {
+    (1..=MAX_DOWNSCALE)
+        .rev()
+        .find(|&k| h.min(w) / k >= MIN_SIDE)
+        .unwrap_or(1)
+}
+
+/// The reductions of `--downscale auto` for an `H × W` pair: the coarse one its first run is at
+/// ([`coarse_factor`] with [`COARSE_PIXELS`]) and the largest allowed ([`max_downscale`]).
+pub fn auto_downscale_bounds(h: usize, w: usize) -> (usize, usize) {
+    let k_max = max_downscale(h, w);
+    (coarse_factor(h, w, COARSE_PIXELS, k_max), k_max)
 }
 
 /// Peak resident memory of this process in MiB (`VmHWM` of `/proc/self/status`; 0 where that

@@ -2,10 +2,10 @@
 //! benchmark split laid out as the official download (`--dataset`, `--root`).
 
 use super::common::{
-    check_downscale, downscale_pair, read_pair, size_of, CliError, Model, ModelArgs, RunClock,
-    Upscale,
+    check_downscale, downscale_pair, read_pair, size_of, CliError, Factor, Model, ModelArgs,
+    RunClock,
 };
-use super::infer::{describe, run_network, OutputArgs};
+use super::infer::{choose_downscale, describe, run_network, OutputArgs};
 use super::pipeline::Stage;
 use super::progress::Progress;
 use crate::eval::downscale::{centre_samples, downscale_ground_truth};
@@ -40,9 +40,9 @@ pub struct EvalArgs {
     pub mask: Option<PathBuf>,
     /// One-pair mode: run at 1/K of the size (images by a K×K box filter; the ground truth and
     /// mask take each block's centre pixel, disparities divided by K). The metrics are in
-    /// reduced-size pixels.
-    #[arg(long, value_name = "K", default_value_t = 1)]
-    pub downscale: usize,
+    /// reduced-size pixels. `auto`: as `dmio infer --downscale auto` picks K.
+    #[arg(long, value_name = "K|auto", default_value = "1")]
+    pub downscale: Factor,
     /// Evaluate a whole split: middlebury, eth3d, kitti2012, kitti2015 or sceneflow.
     #[arg(long, value_name = "NAME")]
     pub dataset: Option<String>,
@@ -104,7 +104,6 @@ fn read_sample(
     gt: &Path,
     format: Option<GtFormat>,
     mask: Option<&Path>,
-    downscale: usize,
 ) -> Result<Pair, CliError> {
     let (l, r) = read_pair(left, right)?;
     let images = size_of(&l);
@@ -122,23 +121,36 @@ fn read_sample(
         }
         None => None,
     };
-    let (l, r) = downscale_pair((l, r), downscale, left)?;
-    let (truth, mask) = match downscale {
-        1 => (truth, mask),
-        k => {
-            let (disp, valid) = downscale_ground_truth(&truth.disp, &truth.valid, k);
-            (
-                GroundTruth { disp, valid },
-                mask.map(|m| centre_samples(&m, k)),
-            )
-        }
-    };
     Ok(Pair {
         left: l,
         right: r,
         gt: truth,
         gt_format: format,
         mask,
+    })
+}
+
+/// A pair read by [`read_sample`] reduced `k` times: the images by a `k × k` box filter
+/// ([`downscale_pair`]; `left` names the left image in its errors), the ground truth and mask
+/// by their blocks' centre pixels, disparities divided by `k`.
+fn downscale_sample(pair: Pair, k: usize, left: &Path) -> Result<Pair, CliError> {
+    let (l, r) = downscale_pair((pair.left, pair.right), k, left)?;
+    let (gt, mask) = match k {
+        1 => (pair.gt, pair.mask),
+        k => {
+            let (disp, valid) = downscale_ground_truth(&pair.gt.disp, &pair.gt.valid, k);
+            (
+                GroundTruth { disp, valid },
+                pair.mask.map(|m| centre_samples(&m, k)),
+            )
+        }
+    };
+    Ok(Pair {
+        left: l,
+        right: r,
+        gt,
+        mask,
+        ..pair
     })
 }
 
@@ -157,6 +169,14 @@ fn with_metrics(mut base: Value, metrics: &Metrics) -> Value {
 }
 
 /// Prints the table and the JSON line.
+/// A `--downscale` or `--upscale` setting in the JSON summary: the factor, or `"auto"`.
+fn factor_json(factor: Factor) -> Value {
+    match factor {
+        Factor::Fixed(k) => json!(k),
+        Factor::Auto => json!("auto"),
+    }
+}
+
 fn report(rows: &[(String, Metrics)], json: Value) {
     print!("{}", format_table(rows));
     println!("{json}");
@@ -188,7 +208,7 @@ pub fn run(args: &EvalArgs) -> Result<(), CliError> {
                 ("--out", args.output.out.is_some()),
                 ("--png16", args.output.png16.is_some()),
                 ("--color", args.output.color.is_some()),
-                ("--downscale", args.downscale != 1),
+                ("--downscale", args.downscale != Factor::Fixed(1)),
             ]);
             if let Some(opt) = other {
                 return Err(CliError::input(format!(
@@ -222,9 +242,16 @@ pub fn run(args: &EvalArgs) -> Result<(), CliError> {
                 need(&args.gt, "--gt")?,
             );
             args.output.check()?;
-            let pair = read_sample(&l, &r, &g, format, args.mask.as_deref(), args.downscale)?;
+            let pair = read_sample(&l, &r, &g, format, args.mask.as_deref())?;
             let model = args.model.load()?;
             let mut progress = Progress::new(Stage::count(model.iters), args.model.quiet);
+            let k = match args.downscale {
+                Factor::Fixed(k) => k,
+                Factor::Auto => {
+                    choose_downscale(&model, (&pair.left, &pair.right), &progress, &mut clock, &l)?
+                }
+            };
+            let pair = downscale_sample(pair, k, &l)?;
             let (pred, used) =
                 run_network(&model, &pair.left, &pair.right, &progress, "", &mut clock);
             progress.finish();
@@ -245,11 +272,9 @@ pub fn run(args: &EvalArgs) -> Result<(), CliError> {
                 "gt_format": pair.gt_format.to_string(),
                 "mask": args.mask.as_ref().map(|m| m.display().to_string()),
                 "iters": model.iters,
-                "downscale": args.downscale,
-                "upscale": match model.upscale {
-                    Upscale::Fixed(u) => json!(u),
-                    Upscale::Auto => json!("auto"),
-                },
+                "downscale": factor_json(args.downscale),
+                "downscale_used": k,
+                "upscale": factor_json(model.upscale),
                 "upscale_used": used,
                 "seconds": clock.total(),
             });
@@ -288,7 +313,7 @@ fn run_dataset(
             mask,
             name,
         } = s;
-        let pair = read_sample(left, right, gt, Some(*gt_format), mask.as_deref(), 1)?;
+        let pair = read_sample(left, right, gt, Some(*gt_format), mask.as_deref())?;
         let prefix = format!("[{}/{}] {name}: ", i + 1, samples.len());
         let (pred, _) = run_network(&model, &pair.left, &pair.right, &progress, &prefix, clock);
         per_image.push((name.clone(), counts(&protocol, &pred, &pair)));

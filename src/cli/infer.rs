@@ -2,12 +2,12 @@
 //! colour-mapped PNG.
 
 use super::common::{
-    check_downscale, check_outputs, downscale_pair, read_pair, size_of, CliError, Model, ModelArgs,
-    RunClock, Upscale, AUTO_UPSCALE,
+    auto_downscale_bounds, check_downscale, check_outputs, downscale_pair, read_pair, size_of,
+    CliError, Factor, Model, ModelArgs, RunClock, AUTO_SCALE,
 };
 use super::pipeline::{infer_staged, Stage};
 use super::progress::Progress;
-use crate::dmio::enlarge::{resize_map, shrink_disparity};
+use crate::dmio::rescale::{resize_map, shrink_disparity};
 use crate::io::colormap::write_color_png;
 use crate::io::{write_kitti_png, write_pfm, IoError};
 use crate::tensor::Tensor;
@@ -97,9 +97,13 @@ pub struct InferArgs {
     #[arg(long, value_name = "R")]
     pub right: PathBuf,
     /// Run at 1/K of the size: both images reduced by a K×K box filter. The outputs have the
-    /// reduced size, and their disparities are in its pixels (K times smaller).
-    #[arg(long, value_name = "K", default_value_t = 1)]
-    pub downscale: usize,
+    /// reduced size, and their disparities are in its pixels (K times smaller). 1 to 16.
+    /// `auto`: a first run at a coarse size (at most 2¹⁶ pixels) estimates the pair's
+    /// disparities, then the network runs at the smallest reduction K at which they fit the
+    /// cost volume (their 95th percentile at most 0.9·M, the rule of --upscale auto) and the
+    /// pair has at most 2²¹ pixels.
+    #[arg(long, value_name = "K|auto", default_value = "1")]
+    pub downscale: Factor,
     #[command(flatten)]
     /// The network options (checkpoint, preset, iterations, maximum disparity, upscale).
     pub model: ModelArgs,
@@ -120,31 +124,17 @@ pub fn run_network(
     clock: &mut RunClock,
 ) -> (Tensor<f32>, usize) {
     let mut run_at = |u: usize| {
-        let mut on_stage = |stage: Stage, done: bool| match done {
-            true => progress.step(),
-            false => progress.stage(format!("{prefix}{}", stage.label())),
-        };
         if u == 1 {
-            return clock
-                .network(|| infer_staged(&model.net, left, right, model.iters, &mut on_stage));
+            return run_staged(model, (left, right), progress, prefix, clock);
         }
-        let (big_left, big_right) = (resize_map(left, u as f64), resize_map(right, u as f64));
-        let big = clock.network(|| {
-            infer_staged(
-                &model.net,
-                &big_left,
-                &big_right,
-                model.iters,
-                &mut on_stage,
-            )
-        });
-        shrink_disparity(&big, u)
+        let big = (&resize_map(left, u as f64), &resize_map(right, u as f64));
+        shrink_disparity(&run_staged(model, big, progress, prefix, clock), u)
     };
     match model.upscale {
-        Upscale::Fixed(u) => (run_at(u), u),
-        Upscale::Auto => {
+        Factor::Fixed(u) => (run_at(u), u),
+        Factor::Auto => {
             let first = run_at(1);
-            let u = AUTO_UPSCALE.choose(&first, model.net.config.max_disp);
+            let u = AUTO_SCALE.enlargement(&first, model.pair_depth());
             if u == 1 {
                 return (first, 1);
             }
@@ -152,6 +142,40 @@ pub fn run_network(
             (run_at(u), u)
         }
     }
+}
+
+/// The network on the pair `(left, right)` as given, its stages on the progress bar (labels
+/// after `prefix`), counted as network time.
+fn run_staged(
+    model: &Model,
+    (left, right): (&Tensor<f32>, &Tensor<f32>),
+    progress: &Progress,
+    prefix: &str,
+    clock: &mut RunClock,
+) -> Tensor<f32> {
+    let mut on_stage = |stage: Stage, done: bool| match done {
+        true => progress.step(),
+        false => progress.stage(format!("{prefix}{}", stage.label())),
+    };
+    clock.network(|| infer_staged(&model.net, left, right, model.iters, &mut on_stage))
+}
+
+/// `--downscale auto`: the reduction [`AUTO_SCALE`] picks for the full-size pair `(left,
+/// right)` from the network's answer at the coarse reduction of [`auto_downscale_bounds`] (one
+/// more run on the progress bar; `path` names the left image in errors).
+pub fn choose_downscale(
+    model: &Model,
+    (left, right): (&Tensor<f32>, &Tensor<f32>),
+    progress: &Progress,
+    clock: &mut RunClock,
+    path: &Path,
+) -> Result<usize, CliError> {
+    let (h, w) = size_of(left);
+    let (k0, k_max) = auto_downscale_bounds(h, w);
+    let (l, r) = downscale_pair((left.clone(), right.clone()), k0, path)?;
+    progress.extend(Stage::count(model.iters));
+    let coarse = run_staged(model, (&l, &r), progress, "coarse: ", clock);
+    Ok(AUTO_SCALE.reduction(&coarse, k0, h * w, model.pair_depth(), k_max))
 }
 
 /// The range line of a disparity map.
@@ -179,12 +203,25 @@ pub fn run(args: &InferArgs) -> Result<(), CliError> {
     check_downscale(args.downscale)?;
     args.output.check()?;
     let pair = read_pair(&args.left, &args.right)?;
-    let (left, right) = downscale_pair(pair, args.downscale, &args.left)?;
     let model = args.model.load()?;
-    let mut progress = Progress::new(super::pipeline::Stage::count(model.iters), args.model.quiet);
+    let mut progress = Progress::new(Stage::count(model.iters), args.model.quiet);
+    let k = match args.downscale {
+        Factor::Fixed(k) => k,
+        Factor::Auto => choose_downscale(
+            &model,
+            (&pair.0, &pair.1),
+            &progress,
+            &mut clock,
+            &args.left,
+        )?,
+    };
+    let (left, right) = downscale_pair(pair, k, &args.left)?;
     let (disp, u) = run_network(&model, &left, &right, &progress, "", &mut clock);
     progress.finish();
-    if model.upscale == Upscale::Auto {
+    if args.downscale == Factor::Auto {
+        println!("--downscale auto: ran at K = {k}");
+    }
+    if model.upscale == Factor::Auto {
         println!("--upscale auto: ran at U = {u}");
     }
     println!("{}", describe(&disp));

@@ -398,6 +398,10 @@ fn dataset_options_that_do_not_fit() {
         &["--left is for one pair; it cannot be used with --dataset"],
     );
     c.fails(
+        &with(&["--dataset", "eth3d", "--root", "@", "--downscale", "auto"]),
+        &["--downscale is for one pair; it cannot be used with --dataset"],
+    );
+    c.fails(
         &with(&[
             "--dataset",
             "middlebury",
@@ -438,6 +442,22 @@ fn bad_downscale_factors() {
         &eval("@gt.pfm", &["--downscale", "4"]),
         &["l.png: the image is 64x64, 16x16 at --downscale 4"],
     );
+    refused_by_the_parser(
+        &c,
+        &infer("@l.png", "@r.png", &["--downscale", "half"]),
+        "half",
+    );
+}
+
+/// A factor that is neither a whole number nor `auto` is refused by the argument parser (exit
+/// 2), whose message (clap's) has a second line pointing to --help.
+fn refused_by_the_parser(c: &Case, args: &[&str], word: &str) {
+    let (code, _, stderr) = c.run(args);
+    assert_eq!(code, Some(2), "{stderr}");
+    assert!(
+        stderr.contains(&format!("\"{word}\" is neither a whole factor nor auto")),
+        "{stderr}"
+    );
 }
 
 #[test]
@@ -457,13 +477,10 @@ fn bad_upscale_factors() {
             )],
         );
     }
-    // A word that is not `auto` is refused by the argument parser, whose message (clap's) has
-    // a second line pointing to --help.
-    let (code, _, stderr) = c.run(&infer("@l.png", "@r.png", &["--upscale", "twice"]));
-    assert_eq!(code, Some(2), "{stderr}");
-    assert!(
-        stderr.contains("\"twice\" is neither a factor (1 to 4) nor auto"),
-        "{stderr}"
+    refused_by_the_parser(
+        &c,
+        &infer("@l.png", "@r.png", &["--upscale", "twice"]),
+        "twice",
     );
 }
 

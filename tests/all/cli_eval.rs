@@ -378,5 +378,61 @@ fn eval_reports_the_enlargement_upscale_auto_picked() {
     let json = last_json(&eval.stdout);
     assert_eq!(json["upscale"], "auto");
     assert_eq!(json["upscale_used"], u);
+    assert_eq!(
+        (&json["downscale"], &json["downscale_used"]),
+        (&16.into(), &16.into())
+    );
     assert_eq!(read_pfm_by_hand(&p("e.pfm")), read_pfm_by_hand(&p("i.pfm")));
+}
+
+/// `--downscale auto` on full-size Aloe (1282×1110, disparities up to 211 px, more than the
+/// bundled model's 96-deep volume holds): the reduction the documented rule picks from a run at
+/// the coarse size, printed by `dmio infer` and reported by `dmio eval`, whose disparity is that
+/// of `--downscale K` bit for bit.
+#[test]
+fn downscale_auto_reduces_a_pair_too_large_for_the_volume() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n);
+    let (l, r, gt) = (aloe("aloeL.jpg"), aloe("aloeR.jpg"), aloe("aloeGT.png"));
+    let pair = ["--left", s(&l), "--right", s(&r), "--quiet"];
+    let infer = |extra: &[&str], out: &str| {
+        let o = run(&[&["infer"], &pair[..], extra, &["--out", s(&p(out))]].concat());
+        assert!(o.status.success(), "{o:?}");
+        (
+            String::from_utf8_lossy(&o.stdout).into_owned(),
+            read_pfm_by_hand(&p(out)),
+        )
+    };
+    // The documented rule, written out again: the coarse run at the smallest K whose reduced
+    // pair has at most 2¹⁶ pixels; the 95th percentile (rank ⌊0.95·(n−1)⌋) of its answer in
+    // full-size pixels; the smallest K with that at most 0.9 · 96 · K (the cap of 2²¹ pixels
+    // lets the full size through).
+    let (h, w) = (1110, 1282);
+    let k0 = (1..=16).find(|k| (h / k) * (w / k) <= 1 << 16).unwrap();
+    let (_, mut coarse) = infer(&["--downscale", &k0.to_string()], "coarse.pfm");
+    coarse.sort_by(f32::total_cmp);
+    let q = coarse[(0.95 * (coarse.len() - 1) as f64) as usize] as f64 * k0 as f64;
+    let k = (1..=16).find(|&k| q <= 0.9 * 96.0 * k as f64).unwrap();
+    assert!(
+        k > 1,
+        "full-size Aloe fits the volume? 95th percentile {q} px"
+    );
+
+    let (stdout, auto) = infer(&["--downscale", "auto"], "auto.pfm");
+    assert!(
+        stdout.contains(&format!("--downscale auto: ran at K = {k}")),
+        "{stdout}"
+    );
+    let (_, fixed) = infer(&["--downscale", &k.to_string()], "fixed.pfm");
+    assert_eq!(auto, fixed);
+    let eval = run(&[
+        &["eval"],
+        &pair[..],
+        &["--downscale", "auto", "--gt", s(&gt)],
+    ]
+    .concat());
+    assert!(eval.status.success(), "{eval:?}");
+    let json = last_json(&eval.stdout);
+    assert_eq!(json["downscale"], "auto");
+    assert_eq!(json["downscale_used"], k);
 }
