@@ -7,6 +7,11 @@ use dmio::cli::{self, common::exit_with};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+/// The system allocator, counting the heap it holds so that `infer` and `eval` can refuse a pair
+/// too large for the memory before running out of it (`dmio::cli::memory`).
+#[global_allocator]
+static ALLOCATOR: cli::memory::CountingAllocator = cli::memory::CountingAllocator;
+
 #[derive(Parser)]
 #[command(
     name = "dmio",

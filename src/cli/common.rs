@@ -110,6 +110,12 @@ pub struct ModelArgs {
     /// 1 to 16 (default: the config's). Needs a network with a refinement.
     #[arg(long, value_name = "P")]
     pub refinement_passes: Option<usize>,
+    /// Refuse a pair whose run would take more than this many GiB (the whole process at the
+    /// network's peak), estimated from a first run on its top 64 rows; checked for any pair
+    /// with more rows. Without it, pairs of more than 2²⁰ pixels are checked against what the
+    /// process holds plus the memory the system has available.
+    #[arg(long, value_name = "GiB")]
+    pub max_memory: Option<f64>,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -123,6 +129,8 @@ pub struct Model {
     pub iters: usize,
     /// How the pair is enlarged before the network runs (`--upscale`).
     pub upscale: Factor,
+    /// The most GiB a run may take (`--max-memory`; see [`super::memory::check_memory`]).
+    pub max_memory: Option<f64>,
 }
 
 /// `--upscale` or `--downscale`: a fixed factor, or the rule of [`AUTO_SCALE`].
@@ -280,6 +288,13 @@ impl ModelArgs {
                 )));
             }
         }
+        if let Some(gib) = self.max_memory {
+            if !(gib.is_finite() && gib > 0.0) {
+                return Err(CliError::input(format!(
+                    "--max-memory {gib}: must be a positive number of GiB"
+                )));
+            }
+        }
         if let Some(p) = &self.preset {
             Config::preset(p)
                 .map_err(|e| CliError::input(format!("--preset {p}: {}", e.problem)))?;
@@ -369,6 +384,7 @@ impl ModelArgs {
             net,
             iters,
             upscale: self.upscale,
+            max_memory: self.max_memory,
         })
     }
 }

@@ -252,8 +252,8 @@ pub fn run(args: &EvalArgs) -> Result<(), CliError> {
                 }
             };
             let pair = downscale_sample(pair, k, &l)?;
-            let (pred, used) =
-                run_network(&model, &pair.left, &pair.right, &progress, "", &mut clock);
+            let views = (&pair.left, &pair.right);
+            let (pred, used) = run_network(&model, views, Some(k), &progress, "", &mut clock)?;
             progress.finish();
             let protocol = Protocol::of(None);
             let metrics = counts(&protocol, &pred, &pair).metrics();
@@ -315,7 +315,15 @@ fn run_dataset(
         } = s;
         let pair = read_sample(left, right, gt, Some(*gt_format), mask.as_deref())?;
         let prefix = format!("[{}/{}] {name}: ", i + 1, samples.len());
-        let (pred, _) = run_network(&model, &pair.left, &pair.right, &progress, &prefix, clock);
+        let (pred, _) = run_network(
+            &model,
+            (&pair.left, &pair.right),
+            None,
+            &progress,
+            &prefix,
+            clock,
+        )
+        .map_err(|e| CliError::input(format!("{name}: {e}")))?;
         per_image.push((name.clone(), counts(&protocol, &pred, &pair)));
     }
     progress.finish();

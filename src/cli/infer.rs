@@ -5,6 +5,7 @@ use super::common::{
     auto_downscale_bounds, check_downscale, check_outputs, downscale_pair, read_pair, size_of,
     CliError, Factor, Model, ModelArgs, RunClock, AUTO_SCALE,
 };
+use super::memory::check_memory;
 use super::pipeline::{infer_staged, Stage};
 use super::progress::Progress;
 use crate::dmio::rescale::{resize_map, shrink_disparity};
@@ -115,32 +116,53 @@ pub struct InferArgs {
 /// Runs the network on one pair with a progress bar over its stages; `prefix` goes in front of
 /// each stage label (e.g. the sample's name). The time counts as network time. Returns the
 /// disparity and the enlargement it was run at (with `--upscale auto`, the one chosen).
+/// Each run is first checked against the memory ([`check_memory`]); `downscale` is the
+/// `--downscale` the pair was reduced by, for the advice of a refusal (`None`: not an option).
 pub fn run_network(
     model: &Model,
-    left: &Tensor<f32>,
-    right: &Tensor<f32>,
+    (left, right): (&Tensor<f32>, &Tensor<f32>),
+    downscale: Option<usize>,
     progress: &Progress,
     prefix: &str,
     clock: &mut RunClock,
-) -> (Tensor<f32>, usize) {
+) -> Result<(Tensor<f32>, usize), CliError> {
     let mut run_at = |u: usize| {
+        let advice = |s: usize| smaller_run(model.upscale, u, downscale, s);
         if u == 1 {
-            return run_staged(model, (left, right), progress, prefix, clock);
+            check_memory(model, (left, right), (progress, prefix), &advice)?;
+            return Ok(run_staged(model, (left, right), progress, prefix, clock));
         }
         let big = (&resize_map(left, u as f64), &resize_map(right, u as f64));
-        shrink_disparity(&run_staged(model, big, progress, prefix, clock), u)
+        check_memory(model, big, (progress, prefix), &advice)?;
+        let answer = run_staged(model, big, progress, prefix, clock);
+        Ok::<_, CliError>(shrink_disparity(&answer, u))
     };
     match model.upscale {
-        Factor::Fixed(u) => (run_at(u), u),
+        Factor::Fixed(u) => Ok((run_at(u)?, u)),
         Factor::Auto => {
-            let first = run_at(1);
+            let first = run_at(1)?;
             let u = AUTO_SCALE.enlargement(&first, model.pair_depth());
             if u == 1 {
-                return (first, 1);
+                return Ok((first, 1));
             }
             progress.extend(Stage::count(model.iters));
-            (run_at(u), u)
+            Ok((run_at(u)?, u))
         }
+    }
+}
+
+/// How to run a pair `s` times smaller (per side) than the run at enlargement `u` that
+/// [`check_memory`] refused: a smaller enlargement, or a larger `--downscale`.
+fn smaller_run(upscale: Factor, u: usize, downscale: Option<usize>, s: usize) -> String {
+    match (u, downscale) {
+        (1, Some(k)) => format!(
+            "run it at least {s} times smaller (--downscale {}, or --downscale auto)",
+            k * s
+        ),
+        (1, None) => {
+            "give it a machine with more memory, or a copy of the pair reduced in size".to_string()
+        }
+        _ => format!("enlarge it less than {u} times (--upscale {upscale})"),
     }
 }
 
@@ -216,7 +238,7 @@ pub fn run(args: &InferArgs) -> Result<(), CliError> {
         )?,
     };
     let (left, right) = downscale_pair(pair, k, &args.left)?;
-    let (disp, u) = run_network(&model, &left, &right, &progress, "", &mut clock);
+    let (disp, u) = run_network(&model, (&left, &right), Some(k), &progress, "", &mut clock)?;
     progress.finish();
     if args.downscale == Factor::Auto {
         println!("--downscale auto: ran at K = {k}");

@@ -60,6 +60,11 @@ impl Progress {
         self.bar.inc_length(steps);
     }
 
+    /// Prints `line` on stderr above the bar (hidden while it prints).
+    pub fn println(&self, line: &str) {
+        self.bar.suspend(|| eprintln!("{line}"));
+    }
+
     /// One step done.
     pub fn step(&self) {
         self.bar.inc(1);

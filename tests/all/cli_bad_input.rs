@@ -505,3 +505,26 @@ fn bad_refinement_passes() {
         ],
     );
 }
+
+#[test]
+fn bad_memory_limits() {
+    let c = Case::new();
+    for bad in ["0", "-1", "nan", "inf"] {
+        c.fails(
+            &infer("@l.png", "@r.png", &[&format!("--max-memory={bad}")]),
+            &["--max-memory ", ": must be a positive number of GiB"],
+        );
+    }
+    // A limit below what the process holds before the network runs (some 60 MiB: the binary,
+    // the weights, the images) refuses any pair taller than the probe's 64 rows, and says why.
+    c.png("tall_l.png", 64, 96);
+    c.png("tall_r.png", 64, 96);
+    c.fails(
+        &infer("@tall_l.png", "@tall_r.png", &["--max-memory", "0.01"]),
+        &[
+            "the network on this 64×96 pair would need about",
+            "more than the --max-memory limit (0.01 GiB)",
+            "this process already holds",
+        ],
+    );
+}

@@ -13,6 +13,7 @@ mod cli_bad_input;
 mod cli_bundled;
 mod cli_eval;
 mod cli_infer;
+mod cli_memory;
 mod cli_train;
 mod cli_verify;
 mod config;

@@ -1,0 +1,289 @@
+//! Refusing a pair too large for the memory before the network runs out of it.
+//!
+//! A phone's 12-megapixel pair needs 19.3 GiB with the bundled model (measured at 4000 × 3000,
+//! in 400 s on 2 cores), and a process that asks for more than the machine has is killed without
+//! a word. So before
+//! the network runs on a large pair, [`check_memory`] estimates what the run will take and
+//! refuses with a message that says how much and what to do instead.
+//!
+//! The estimate is measured, not modelled: the network runs first on the pair's top
+//! [`PROBE_ROWS`] rows, at its full width (the all-pairs correlation grows with the width), and
+//! [`CountingAllocator`] (installed by the `dmio` binary) counts the most heap bytes that run
+//! held at once. The network's memory grows in proportion to its rows at a fixed width, so that
+//! peak (less the convolutions' scratch, which stays the same) times the padded rows over the
+//! probe's is the run's heap; the resident memory the operating system sees is that plus the
+//! allocator's slack ([`resident_estimate`]: its free lists and per-thread arenas). Measured with
+//! the bundled model on full-size Aloe, six crops of it (0.35 to 1.42 megapixels, 280 to 1110
+//! rows, 320 to 1282 columns) and Aloe enlarged to 2800 × 2400 and 4000 × 3000 (6.7 and 12
+//! megapixels): the estimated heap within −3 … +2 % of the full run's (measured up to 6.7
+//! megapixels), the estimated peak resident memory within −1 … +7 % of the `VmHWM` the run
+//! reached (12 megapixels: 20.1 against 19.3 GiB).
+
+use super::common::{size_of, CliError, Model};
+use super::progress::Progress;
+use crate::tensor::layout::narrow;
+use crate::tensor::Tensor;
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+/// Rows of the probe run: a multiple of 32 (the network pads to one), past the few rows at which
+/// the network's coarsest stages are mostly padding and the peak still grows faster than the rows.
+pub const PROBE_ROWS: usize = 64;
+
+/// Pairs of more pixels than this (the network's input, after `--downscale` and `--upscale`) are
+/// checked even without `--max-memory`: 2²⁰, about 1024 × 1024 (some 2 GiB with the bundled model).
+pub const PROBE_ABOVE: usize = 1 << 20;
+
+/// The allocator's slack at the run's peak, per heap byte: the growth of `VmRSS` over the heap
+/// peak, measured with the bundled model on 2 threads, was 16–24 % of the heap up to 1.4
+/// megapixels, rounded up here.
+pub const SLACK_PER_HEAP: f64 = 0.25;
+
+/// The most slack counted: 1 GiB. It grows more slowly than the heap (0.56 GiB, 5 %, over the
+/// 9.9 GiB heap of a 6.7-megapixel pair), whose large tensors are mapped and unmapped whole.
+pub const MAX_SLACK: f64 = GIB;
+
+/// Heap bytes held now and the most held since the last [`heap_use_during`].
+static LIVE: AtomicUsize = AtomicUsize::new(0);
+static PEAK: AtomicUsize = AtomicUsize::new(0);
+
+/// The system allocator, counting the bytes it holds for the process (at a cost within the
+/// noise: 1–2 % of the network's time on half-size Aloe). The `dmio` binary installs
+/// it (`#[global_allocator]`); without it the counts stay zero and [`check_memory`] checks
+/// nothing.
+pub struct CountingAllocator;
+
+/// Counts an allocation of `size` bytes that succeeded.
+fn gained(size: usize) {
+    let now = LIVE.fetch_add(size, Ordering::Relaxed) + size;
+    PEAK.fetch_max(now, Ordering::Relaxed);
+}
+
+/// Counts the release of an allocation of `size` bytes.
+fn released(size: usize) {
+    LIVE.fetch_sub(size, Ordering::Relaxed);
+}
+
+// SAFETY: every call is passed on to `System` unchanged (`alloc_zeroed` and `realloc` too: the
+// trait's defaults would write the zeros and copy by hand, where `System` can take fresh zero
+// pages and move pages); the counters only observe sizes.
+unsafe impl GlobalAlloc for CountingAllocator {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        // SAFETY: the caller's contract for `alloc` is passed on as it is.
+        let p = unsafe { System.alloc(layout) };
+        if !p.is_null() {
+            gained(layout.size());
+        }
+        p
+    }
+
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        // SAFETY: as for `alloc`.
+        let p = unsafe { System.alloc_zeroed(layout) };
+        if !p.is_null() {
+            gained(layout.size());
+        }
+        p
+    }
+
+    unsafe fn dealloc(&self, p: *mut u8, layout: Layout) {
+        // SAFETY: `p` came from this allocator with this layout, as the caller guarantees.
+        unsafe { System.dealloc(p, layout) };
+        released(layout.size());
+    }
+
+    unsafe fn realloc(&self, p: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        // SAFETY: as for `dealloc`; `new_size` is valid for `layout`'s alignment by contract.
+        let q = unsafe { System.realloc(p, layout, new_size) };
+        if !q.is_null() {
+            released(layout.size());
+            gained(new_size);
+        }
+        q
+    }
+}
+
+/// Whether [`CountingAllocator`] is the process's allocator (it then holds some bytes already:
+/// the embedded weights are read into tensors before any check).
+pub fn counting() -> bool {
+    LIVE.load(Ordering::Relaxed) > 0
+}
+
+/// The heap a computation took, in bytes beyond what was held before it (0 without
+/// [`CountingAllocator`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct HeapUse {
+    /// The most held at once during it.
+    pub peak: usize,
+    /// What it left held: the convolutions' per-thread scratch (`tensor::scratch`), kept for
+    /// the next call, whose size does not grow with the image.
+    pub retained: usize,
+}
+
+/// Runs `f` and returns its result with the heap it took. Not meant to overlap another call.
+pub fn heap_use_during<R>(f: impl FnOnce() -> R) -> (R, HeapUse) {
+    let before = LIVE.load(Ordering::Relaxed);
+    PEAK.store(before, Ordering::Relaxed);
+    let result = f();
+    let beyond = |bytes: usize| bytes.saturating_sub(before);
+    let (peak, after) = (PEAK.load(Ordering::Relaxed), LIVE.load(Ordering::Relaxed));
+    let retained = beyond(after).min(beyond(peak));
+    (
+        result,
+        HeapUse {
+            peak: beyond(peak),
+            retained,
+        },
+    )
+}
+
+/// The heap bytes a run on `rows` rows will take, from the heap a probe on `probe_rows` rows at
+/// the same width took: its retained scratch once, the rest of its peak scaled by the rows (both
+/// padded to multiples of 32 as the network pads them).
+pub fn scaled_estimate(probe: HeapUse, probe_rows: usize, rows: usize) -> f64 {
+    let padded = |r: usize| r.div_ceil(32) * 32;
+    let per_rows = (probe.peak - probe.retained) as f64 / padded(probe_rows) as f64;
+    probe.retained as f64 + per_rows * padded(rows) as f64
+}
+
+/// The resident bytes a run taking `heap` bytes of heap adds: the heap and the allocator's slack,
+/// [`SLACK_PER_HEAP`] of it but at most [`MAX_SLACK`].
+pub fn resident_estimate(heap: f64) -> f64 {
+    heap + (SLACK_PER_HEAP * heap).min(MAX_SLACK)
+}
+
+/// A value of `key` in a `/proc` file's `key: N kB` lines, in bytes.
+fn proc_kib(file: &str, key: &str) -> Option<f64> {
+    let text = std::fs::read_to_string(file).ok()?;
+    let value = text.lines().find_map(|l| l.strip_prefix(key))?;
+    let kib: f64 = value.trim().trim_end_matches("kB").trim().parse().ok()?;
+    Some(kib * 1024.0)
+}
+
+/// The most bytes this process may hold at the network's peak: `--max-memory` GiB, or what it
+/// holds now (`VmRSS`) plus what the system has available (`MemAvailable`); `None` where `/proc`
+/// does not say.
+fn memory_limit(max_memory_gib: Option<f64>, resident: f64) -> Option<(f64, &'static str)> {
+    match max_memory_gib {
+        Some(gib) => Some((gib * GIB, "the --max-memory limit")),
+        None => proc_kib("/proc/meminfo", "MemAvailable:").map(|free| {
+            (
+                resident + free,
+                "what this process holds and the memory available",
+            )
+        }),
+    }
+}
+
+const GIB: f64 = (1u64 << 30) as f64;
+
+/// Refuses the pair `(left, right)` (`[1, 3, H, W]`, as the network will see it) when its run
+/// would take more memory than the limit (`--max-memory`, or what is available). Checked for
+/// pairs of more than [`PROBE_ABOVE`] pixels, or any size with `--max-memory`, when they have
+/// more rows than [`PROBE_ROWS`] and the binary counts its heap; the probe costs a run on
+/// [`PROBE_ROWS`] of the rows (shown as the stage `{prefix}memory check` on `progress`). A pair
+/// that fits gets a `memory:` line on stderr with the estimate. `hint(s)` says how to run the
+/// pair `s` times smaller (per side), the least that would fit.
+pub fn check_memory(
+    model: &Model,
+    (left, right): (&Tensor<f32>, &Tensor<f32>),
+    (progress, prefix): (&Progress, &str),
+    hint: &dyn Fn(usize) -> String,
+) -> Result<(), CliError> {
+    let (h, w) = size_of(left);
+    let asked = model.max_memory.is_some() || h * w > PROBE_ABOVE;
+    if !asked || h <= PROBE_ROWS || !counting() {
+        return Ok(());
+    }
+    let resident = proc_kib("/proc/self/status", "VmRSS:").unwrap_or(0.0);
+    let Some((limit, what)) = memory_limit(model.max_memory, resident) else {
+        return Ok(());
+    };
+    let (top_left, top_right) = (
+        narrow(left, 2, 0, PROBE_ROWS),
+        narrow(right, 2, 0, PROBE_ROWS),
+    );
+    progress.stage(format!("{prefix}memory check"));
+    let (_, probe) = heap_use_during(|| model.net.infer(&top_left, &top_right, model.iters));
+    let run = resident_estimate(scaled_estimate(probe, PROBE_ROWS, h));
+    if resident + run <= limit {
+        progress.println(&format!(
+            "memory: the network on this {w}×{h} pair needs about {:.2} GiB of the {:.2} allowed",
+            (resident + run) / GIB,
+            limit / GIB
+        ));
+        return Ok(());
+    }
+    let advice = match limit > resident {
+        true => hint(shrink_to_fit(run, limit - resident)),
+        false => format!(
+            "this process already holds {:.2} GiB before the network runs",
+            resident / GIB
+        ),
+    };
+    Err(CliError::input(format!(
+        "the network on this {w}×{h} pair would need about {:.2} GiB, more than {what} ({:.2} GiB): {advice}",
+        (resident + run) / GIB,
+        limit / GIB,
+    )))
+}
+
+/// The least whole factor `s` for which a run of `run` bytes, `s` times smaller per side (`s²`
+/// fewer pixels), fits in `room` bytes (at least 2).
+pub fn shrink_to_fit(run: f64, room: f64) -> usize {
+    let s = (run / room.max(1.0)).sqrt().ceil();
+    (s as usize).max(2)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_estimate_scales_the_probe_by_the_padded_rows() {
+        // 1100 rows pad to 1120 = 17.5 × 64; a 110 MiB probe peak of which 10 MiB is scratch
+        // kept after it: 10 + 100 × 17.5 MiB of heap.
+        let mib = 1 << 20;
+        let probe = HeapUse {
+            peak: 110 * mib,
+            retained: 10 * mib,
+        };
+        let expected = (10.0 + 100.0 * 17.5) * mib as f64;
+        assert_eq!(scaled_estimate(probe, 64, 1100), expected);
+        // A probe of 40 rows is padded to 64 like the network pads it.
+        assert_eq!(scaled_estimate(probe, 40, 1100), expected);
+    }
+
+    #[test]
+    fn heap_use_is_zero_without_the_counting_allocator() {
+        // The unit-test binary runs on the default allocator: nothing is counted, so the
+        // check is off rather than wrong.
+        let (v, used) = heap_use_during(|| vec![1u8; 1 << 20]);
+        assert_eq!(v.len(), 1 << 20);
+        assert!(!counting());
+        assert_eq!(
+            used,
+            HeapUse {
+                peak: 0,
+                retained: 0
+            }
+        );
+    }
+
+    #[test]
+    fn the_slack_is_a_quarter_of_the_heap_up_to_a_gib() {
+        assert_eq!(resident_estimate(2.0 * GIB), 2.5 * GIB);
+        assert_eq!(resident_estimate(4.0 * GIB), 5.0 * GIB);
+        assert_eq!(resident_estimate(10.0 * GIB), 11.0 * GIB);
+    }
+
+    #[test]
+    fn the_suggested_reduction_is_the_least_that_fits() {
+        // 10 GiB into 3: 2 × 2 leaves 2.5 GiB (fits), so 2; into 2.4: 2.5 does not fit, 3 does.
+        assert_eq!(shrink_to_fit(10.0 * GIB, 3.0 * GIB), 2);
+        assert_eq!(shrink_to_fit(10.0 * GIB, 2.4 * GIB), 3);
+        // Barely too large still asks for half the size; no room at all asks for much less.
+        assert_eq!(shrink_to_fit(1.01 * GIB, GIB), 2);
+        assert!(shrink_to_fit(GIB, -5.0) > 1000);
+    }
+}
