@@ -18,7 +18,7 @@ mod model;
 
 use dmio::cli::common::{AUTO_SCALE, COARSE_PIXELS};
 use dmio::data::{Batch, Photos, SceneGenerator, SceneParams};
-use dmio::dmio::rescale::{coarse_factor, resize_map};
+use dmio::dmio::rescale::{coarse_factor, enlarge_disparity};
 use dmio::eval::downscale::box_downscale;
 use dmio::train::validation::VALIDATION_SEED;
 use model::model_from_args;
@@ -53,7 +53,7 @@ fn answer_at(
         return net.infer(&pair.left, &pair.right, ITERS);
     }
     let (l, r) = (box_downscale(&pair.left, k), box_downscale(&pair.right, k));
-    resize_map(&net.infer(&l, &r, ITERS), k as f64).map(|d| d * k as f32)
+    enlarge_disparity(&net.infer(&l, &r, ITERS), k, SIZE)
 }
 
 /// A scene measured at every reduction, with the reduction the rule picks.

@@ -5,7 +5,7 @@ use super::common::{
     check_downscale, downscale_pair, read_pair, size_of, CliError, Factor, Model, ModelArgs,
     RunClock,
 };
-use super::infer::{choose_downscale, describe, run_network, OutputArgs};
+use super::infer::{choose_downscale, describe, restore_size, run_network, OutputArgs};
 use super::pipeline::Stage;
 use super::progress::Progress;
 use crate::eval::downscale::{centre_samples, downscale_ground_truth};
@@ -43,6 +43,10 @@ pub struct EvalArgs {
     /// reduced-size pixels. `auto`: as `dmio infer --downscale auto` picks K.
     #[arg(long, value_name = "K|auto", default_value = "1")]
     pub downscale: Factor,
+    /// With --downscale (one-pair mode): bring the disparity back to the pair's own size, as
+    /// `dmio infer --keep-size` does, and measure it against the full-size ground truth.
+    #[arg(long)]
+    pub keep_size: bool,
     /// Evaluate a whole split: middlebury, eth3d, kitti2012, kitti2015 or sceneflow.
     #[arg(long, value_name = "NAME")]
     pub dataset: Option<String>,
@@ -154,6 +158,17 @@ fn downscale_sample(pair: Pair, k: usize, left: &Path) -> Result<Pair, CliError>
     })
 }
 
+/// A pair with its images reduced by `--downscale k` and its ground truth and mask as they are
+/// (`--keep-size`: the answer is brought back to their size).
+fn downscale_images(pair: Pair, k: usize, left: &Path) -> Result<Pair, CliError> {
+    let (l, r) = downscale_pair((pair.left, pair.right), k, left)?;
+    Ok(Pair {
+        left: l,
+        right: r,
+        ..pair
+    })
+}
+
 /// The counts of `pred` against a pair's ground truth under `protocol`.
 fn counts(protocol: &Protocol, pred: &Tensor<f32>, pair: &Pair) -> Counts {
     let valid = protocol.valid(&pair.gt, pair.mask.as_ref());
@@ -209,6 +224,7 @@ pub fn run(args: &EvalArgs) -> Result<(), CliError> {
                 ("--png16", args.output.png16.is_some()),
                 ("--color", args.output.color.is_some()),
                 ("--downscale", args.downscale != Factor::Fixed(1)),
+                ("--keep-size", args.keep_size),
             ]);
             if let Some(opt) = other {
                 return Err(CliError::input(format!(
@@ -251,9 +267,14 @@ pub fn run(args: &EvalArgs) -> Result<(), CliError> {
                     choose_downscale(&model, (&pair.left, &pair.right), &progress, &mut clock, &l)?
                 }
             };
-            let pair = downscale_sample(pair, k, &l)?;
+            let size = size_of(&pair.left);
+            let pair = match args.keep_size {
+                true => downscale_images(pair, k, &l)?,
+                false => downscale_sample(pair, k, &l)?,
+            };
             let views = (&pair.left, &pair.right);
             let (pred, used) = run_network(&model, views, Some(k), &progress, "", &mut clock)?;
+            let pred = restore_size(pred, k, size, args.keep_size);
             progress.finish();
             let protocol = Protocol::of(None);
             let metrics = counts(&protocol, &pred, &pair).metrics();
@@ -274,6 +295,7 @@ pub fn run(args: &EvalArgs) -> Result<(), CliError> {
                 "iters": model.iters,
                 "downscale": factor_json(args.downscale),
                 "downscale_used": k,
+                "keep_size": args.keep_size,
                 "upscale": factor_json(model.upscale),
                 "upscale_used": used,
                 "seconds": clock.total(),

@@ -8,7 +8,7 @@ use super::common::{
 use super::memory::check_memory;
 use super::pipeline::{infer_staged, Stage};
 use super::progress::Progress;
-use crate::dmio::rescale::{resize_map, shrink_disparity};
+use crate::dmio::rescale::{enlarge_disparity, resize_map, shrink_disparity};
 use crate::io::colormap::write_color_png;
 use crate::io::{write_kitti_png, write_pfm, IoError};
 use crate::tensor::Tensor;
@@ -98,13 +98,18 @@ pub struct InferArgs {
     #[arg(long, value_name = "R")]
     pub right: PathBuf,
     /// Run at 1/K of the size: both images reduced by a K×K box filter. The outputs have the
-    /// reduced size, and their disparities are in its pixels (K times smaller). 1 to 16.
+    /// reduced size, and their disparities are in its pixels (K times smaller; see
+    /// --keep-size). 1 to 16.
     /// `auto`: a first run at a coarse size (at most 2¹⁶ pixels) estimates the pair's
     /// disparities, then the network runs at the smallest reduction K at which they fit the
     /// cost volume (their 95th percentile at most 0.9·M, the rule of --upscale auto) and the
     /// pair has at most 2²¹ pixels.
     #[arg(long, value_name = "K|auto", default_value = "1")]
     pub downscale: Factor,
+    /// With --downscale: bring the disparity back to the pair's own size and pixels, enlarged
+    /// onto the K×K blocks (bilinear) and multiplied by K.
+    #[arg(long)]
+    pub keep_size: bool,
     #[command(flatten)]
     /// The network options (checkpoint, preset, iterations, maximum disparity, upscale).
     pub model: ModelArgs,
@@ -200,6 +205,15 @@ pub fn choose_downscale(
     Ok(AUTO_SCALE.reduction(&coarse, k0, h * w, model.pair_depth(), k_max))
 }
 
+/// `--keep-size`: the answer at `--downscale k` brought back to the pair's `size` and pixels
+/// ([`enlarge_disparity`]); as it is without the option or when nothing was reduced.
+pub fn restore_size(disp: Tensor<f32>, k: usize, size: (usize, usize), keep: bool) -> Tensor<f32> {
+    match keep && k > 1 {
+        true => enlarge_disparity(&disp, k, size),
+        false => disp,
+    }
+}
+
 /// The range line of a disparity map.
 pub fn describe(disp: &Tensor<f32>) -> String {
     let (h, w) = size_of(disp);
@@ -237,8 +251,10 @@ pub fn run(args: &InferArgs) -> Result<(), CliError> {
             &args.left,
         )?,
     };
+    let size = size_of(&pair.0);
     let (left, right) = downscale_pair(pair, k, &args.left)?;
     let (disp, u) = run_network(&model, (&left, &right), Some(k), &progress, "", &mut clock)?;
+    let disp = restore_size(disp, k, size, args.keep_size);
     progress.finish();
     if args.downscale == Factor::Auto {
         println!("--downscale auto: ran at K = {k}");

@@ -55,8 +55,22 @@ fn linear_taps(n_src: usize, n_dst: usize, s: f64) -> Vec<(usize, usize, f32)> {
 /// Bilinear resize by factors `(s_y, s_x)` to [`scaled_size`], with OpenCV `INTER_LINEAR`
 /// semantics (see `linear_taps`), in `f32`.
 pub fn resize_bilinear(map: &Tensor<f32>, s_y: f64, s_x: f64) -> Tensor<f32> {
+    let (_, h, w) = chw(map.shape(), "resize_bilinear");
+    resize_bilinear_to(map, scaled_size(h, w, s_y, s_x), s_y, s_x)
+}
+
+/// [`resize_bilinear`] by factors `(s_y, s_x)` to the size `(h2, w2)` instead of
+/// [`scaled_size`]: destination pixel `d` samples source position `(d + 0.5)/s − 0.5` whatever
+/// the sizes (not OpenCV's rule for a given size, which derives the factors from the sizes), so
+/// that a map reduced by whole `f × f` blocks, its partial last block dropped, is enlarged back
+/// onto its own pixels, the dropped rows and columns replicating the last ones.
+pub fn resize_bilinear_to(
+    map: &Tensor<f32>,
+    (h2, w2): (usize, usize),
+    s_y: f64,
+    s_x: f64,
+) -> Tensor<f32> {
     let (c, h, w) = chw(map.shape(), "resize_bilinear");
-    let (h2, w2) = scaled_size(h, w, s_y, s_x);
     assert!(
         h > 0 && w > 0,
         "resize_bilinear: empty map {:?}",

@@ -11,7 +11,7 @@
 //! reduced: [`AutoScale::reduction`] reads them off a run at a coarse size, where they fit.
 
 use super::model::Dmio;
-use crate::data::resize::resize_bilinear;
+use crate::data::resize::{resize_bilinear, resize_bilinear_to};
 use crate::tensor::Tensor;
 
 /// The largest enlargement.
@@ -29,6 +29,20 @@ pub fn resize_map(map: &Tensor<f32>, factor: f64) -> Tensor<f32> {
 /// sampled back (bilinear) and divided by `U`.
 pub fn shrink_disparity(big: &Tensor<f32>, u: usize) -> Tensor<f32> {
     resize_map(big, 1.0 / u as f64).map(|d| d / u as f32)
+}
+
+/// The disparity `[1, 1, H/K, W/K]` of a pair reduced `K` times by `K × K` blocks as a
+/// disparity of the pair itself, `[1, 1, H, W]`: enlarged onto the blocks' pixels (bilinear,
+/// [`resize_bilinear_to`]; the rows and columns of a partial last block replicate the last ones)
+/// and multiplied by `K`.
+pub fn enlarge_disparity(small: &Tensor<f32>, k: usize, (h, w): (usize, usize)) -> Tensor<f32> {
+    let [_, _, hs, ws] = small
+        .shape()
+        .try_into()
+        .expect("enlarge_disparity: [1, 1, H, W]");
+    let plane = small.clone().reshaped(&[hs, ws]);
+    let big = resize_bilinear_to(&plane, (h, w), k as f64, k as f64);
+    big.map(|d| d * k as f32).reshaped(&[1, 1, h, w])
 }
 
 impl Dmio<f32> {
@@ -122,6 +136,27 @@ pub fn quantile(values: &[f32], p: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn enlarging_whole_blocks_is_the_resize_by_the_factor() {
+        // 6 × 8 reduced 2 times: every block whole, so the pair's size is the resize's.
+        let small = Tensor::from_fn(&[1, 1, 3, 4], |i| (i * i % 7) as f32 + 0.25);
+        let by_factor = resize_map(&small, 2.0).map(|d| d * 2.0);
+        assert_eq!(
+            enlarge_disparity(&small, 2, (6, 8)).data(),
+            by_factor.data()
+        );
+        // 7 × 9: the extra row and column repeat the last ones.
+        let odd = enlarge_disparity(&small, 2, (7, 9));
+        assert_eq!(odd.shape(), &[1, 1, 7, 9]);
+        let at = |t: &Tensor<f32>, w: usize, y: usize, x: usize| t.data()[y * w + x];
+        for x in 0..8 {
+            assert_eq!(at(&odd, 9, 6, x), at(&odd, 9, 5, x));
+        }
+        for y in 0..7 {
+            assert_eq!(at(&odd, 9, y, 8), at(&odd, 9, y, 7));
+        }
+    }
 
     #[test]
     fn quantile_takes_the_element_of_its_rank() {

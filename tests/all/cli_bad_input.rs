@@ -402,6 +402,10 @@ fn dataset_options_that_do_not_fit() {
         &["--downscale is for one pair; it cannot be used with --dataset"],
     );
     c.fails(
+        &with(&["--dataset", "eth3d", "--root", "@", "--keep-size"]),
+        &["--keep-size is for one pair; it cannot be used with --dataset"],
+    );
+    c.fails(
         &with(&[
             "--dataset",
             "middlebury",

@@ -436,3 +436,101 @@ fn downscale_auto_reduces_a_pair_too_large_for_the_volume() {
     assert_eq!(json["downscale"], "auto");
     assert_eq!(json["downscale_used"], k);
 }
+
+/// `--keep-size` on a 161 × 139 window of full-size Aloe (odd sides: its last row and column
+/// belong to no whole 2 × 2 block). `dmio infer --downscale 2 --keep-size` writes the window's
+/// own size, each pixel `(y, x)` twice the bilinear sample of the `--downscale 2` answer at
+/// `((y + ½)/2 − ½, (x + ½)/2 − ½)`, clamped to its extent (written out again here); `dmio eval`
+/// with the same options writes the same map and measures it against the full-size ground truth
+/// (its metrics recomputed here from that map).
+#[test]
+fn keep_size_brings_the_reduced_answer_back_onto_the_pair_s_pixels() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n);
+    let (x0, y0, w, h) = (600u32, 400u32, 161u32, 139u32);
+    for (src, dst) in [("aloeL.jpg", "l.png"), ("aloeR.jpg", "r.png")] {
+        let full = image::open(aloe(src)).unwrap().to_rgb8();
+        image::imageops::crop_imm(&full, x0, y0, w, h)
+            .to_image()
+            .save(p(dst))
+            .unwrap();
+    }
+    let gt = image::open(aloe("aloeGT.png")).unwrap().to_luma8();
+    let gt = image::imageops::crop_imm(&gt, x0, y0, w, h).to_image();
+    gt.save(p("gt.png")).unwrap();
+    let (l, r) = (p("l.png"), p("r.png"));
+    let pair = ["--left", s(&l), "--right", s(&r)];
+    let reduced = ["--downscale", "2", "--quiet"];
+    let infer = |extra: &[&str], out: &str| {
+        let o = run(&[
+            &["infer"],
+            &pair[..],
+            &reduced[..],
+            extra,
+            &["--out", s(&p(out))],
+        ]
+        .concat());
+        assert!(o.status.success(), "{o:?}");
+        dmio::io::read_pfm(&p(out)).unwrap()
+    };
+    let small = infer(&[], "small.pfm");
+    let kept = infer(&["--keep-size"], "kept.pfm");
+    let (hs, ws) = (h as usize / 2, w as usize / 2);
+    assert_eq!(small.shape(), &[1, 1, hs, ws]);
+    assert_eq!(kept.shape(), &[1, 1, h as usize, w as usize]);
+    let tap = |d: usize, n: usize| {
+        let pos = ((d as f64 + 0.5) / 2.0 - 0.5).clamp(0.0, (n - 1) as f64);
+        let i = (pos.floor() as usize).min(n - 2);
+        (i, pos - i as f64)
+    };
+    let at = |y: usize, x: usize| small.data()[y * ws + x] as f64;
+    for y in 0..h as usize {
+        let (y0, fy) = tap(y, hs);
+        for x in 0..w as usize {
+            let (x0, fx) = tap(x, ws);
+            let top = at(y0, x0) * (1.0 - fx) + at(y0, x0 + 1) * fx;
+            let bottom = at(y0 + 1, x0) * (1.0 - fx) + at(y0 + 1, x0 + 1) * fx;
+            let expected = 2.0 * (top * (1.0 - fy) + bottom * fy);
+            let got = kept.data()[y * w as usize + x] as f64;
+            // f32 interpolation against f64 here: a few ulps of disparities below 100 px.
+            assert!(
+                (got - expected).abs() < 1e-4,
+                "({y}, {x}): {got} vs {expected}"
+            );
+        }
+    }
+
+    let o = run(&[
+        &["eval"],
+        &pair[..],
+        &reduced[..],
+        &[
+            "--keep-size",
+            "--gt",
+            s(&p("gt.png")),
+            "--out",
+            s(&p("eval.pfm")),
+        ],
+    ]
+    .concat());
+    assert!(o.status.success(), "{o:?}");
+    assert_eq!(
+        std::fs::read(p("eval.pfm")).unwrap(),
+        std::fs::read(p("kept.pfm")).unwrap()
+    );
+    let json = last_json(&o.stdout);
+    assert_eq!(json["keep_size"], true);
+    let (valid, bad2) = gt
+        .pixels()
+        .zip(kept.data())
+        .filter(|(g, _)| g.0[0] > 0)
+        .fold((0u64, 0u64), |(n, bad), (g, &d)| {
+            (n + 1, bad + ((d - g.0[0] as f32).abs() > 2.0) as u64)
+        });
+    assert_eq!(json["valid_pixels"], valid);
+    let reported = json["bad2"].as_f64().unwrap();
+    assert!(
+        (reported - 100.0 * bad2 as f64 / valid as f64).abs() < 1e-9,
+        "{json}"
+    );
+}
