@@ -4,6 +4,7 @@
 //! colour PNG of that prediction, accepts gray and 16-bit inputs and bare state_dicts (with
 //! `--preset`, `module.` prefix), and applies `--iters` and `--max-disp`.
 
+use crate::common::{dmio, s};
 use dmio::cli::pipeline::{infer_staged, Stage};
 use dmio::dmio::config::{Config, TrainingMode, UpdateRule};
 use dmio::dmio::model::Dmio;
@@ -13,7 +14,7 @@ use dmio::tensor::random::{rng, uniform};
 use dmio::tensor::Tensor;
 use std::collections::BTreeMap;
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Output;
 
 fn bits(t: &Tensor<f32>) -> Vec<u32> {
     t.data().iter().map(|v| v.to_bits()).collect()
@@ -81,17 +82,6 @@ fn staged_inference_equals_dmio_infer_bit_for_bit() {
         assert_eq!(stages, expected, "{name}");
         assert_eq!(Stage::count(3), 5);
     }
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
-
-fn dmio(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_dmio"))
-        .args(args)
-        .output()
-        .unwrap()
 }
 
 fn ok(out: &Output) -> String {

@@ -3,24 +3,14 @@
 //! written, with the reduction that would fit; a pair that fits runs as it would without the check.
 //! With the bundled model on the Aloe pair of `assets/aloe/`.
 
+use crate::common::{dmio, s};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 
 fn aloe(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("assets/aloe")
         .join(name)
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
-
-fn dmio(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_dmio"))
-        .args(args)
-        .output()
-        .unwrap()
 }
 
 fn stderr(o: &Output) -> String {

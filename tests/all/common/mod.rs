@@ -247,3 +247,16 @@ macro_rules! layer_case_tests {
         }
     };
 }
+
+/// A path as the `&str` a command line takes (the tests' paths are UTF-8).
+pub fn s(p: &std::path::Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// Runs the `dmio` binary with `args` and returns what it did.
+pub fn dmio(args: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_dmio"))
+        .args(args)
+        .output()
+        .unwrap()
+}
