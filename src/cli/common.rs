@@ -1,6 +1,7 @@
 //! What the subcommands share: the error type and its exit codes, the model options and
 //! checkpoint loading, the up-front checks of inputs and outputs, and the final summary line.
 
+use super::memory::check_max_memory;
 use crate::dmio::bundled::bundled_file;
 use crate::dmio::config::Config;
 use crate::dmio::model::Dmio;
@@ -288,13 +289,7 @@ impl ModelArgs {
                 )));
             }
         }
-        if let Some(gib) = self.max_memory {
-            if !(gib.is_finite() && gib > 0.0) {
-                return Err(CliError::input(format!(
-                    "--max-memory {gib}: must be a positive number of GiB"
-                )));
-            }
-        }
+        check_max_memory(self.max_memory)?;
         if let Some(p) = &self.preset {
             Config::preset(p)
                 .map_err(|e| CliError::input(format!("--preset {p}: {}", e.problem)))?;

@@ -21,8 +21,11 @@
 
 use super::common::{size_of, CliError, Model};
 use super::progress::Progress;
+use crate::layers::Module;
 use crate::tensor::layout::narrow;
 use crate::tensor::Tensor;
+use crate::train::source::Batch;
+use crate::train::trainer::Trainer;
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
@@ -42,6 +45,17 @@ pub const SLACK_PER_HEAP: f64 = 0.25;
 /// The most slack counted: 1 GiB. It grows more slowly than the heap (0.56 GiB, 5 %, over the
 /// 9.9 GiB heap of a 6.7-megapixel pair), whose large tensors are mapped and unmapped whole.
 pub const MAX_SLACK: f64 = GIB;
+
+/// The margin on a training step's estimated heap: the heap of a batch of B was 1–10 % more than
+/// B times one sample's (four runs: `tiny` at 128×256 and 256×512, `tiny-igev`, `dmio`), and
+/// the resident memory 1–3 % more than the heap (a step's tensors are large enough to be mapped
+/// and unmapped whole); rounded up, so that all four were over-estimated (by 1–10 %).
+pub const TRAINING_MARGIN: f64 = 0.15;
+
+/// Heap bytes per parameter that writing a training checkpoint takes at its peak (the weights
+/// and AdamW's moments copied and serialised): 47 for `tiny`, 39 for `dmio`, rounded up. For a
+/// run of small crops the checkpoints, not the steps, set the peak.
+pub const CHECKPOINT_BYTES_PER_PARAMETER: f64 = 48.0;
 
 /// Heap bytes held now and the most held since the last [`heap_use_during`].
 static LIVE: AtomicUsize = AtomicUsize::new(0);
@@ -225,6 +239,79 @@ pub fn check_memory(
         "the network on this {w}×{h} pair would need about {:.2} GiB, more than {what} ({:.2} GiB): {advice}",
         (resident + run) / GIB,
         limit / GIB,
+    )))
+}
+
+/// `--max-memory` is a positive number of GiB, if given.
+pub fn check_max_memory(gib: Option<f64>) -> Result<(), CliError> {
+    match gib {
+        Some(g) if !(g.is_finite() && g > 0.0) => Err(CliError::input(format!(
+            "--max-memory {g}: must be a positive number of GiB"
+        ))),
+        _ => Ok(()),
+    }
+}
+
+/// Refuses a training run whose steps would take more memory than the limit (`--max-memory`
+/// GiB, or what is available), before its first step: a step of this run's settings on one
+/// sample of `batch` (the run's next batch; [`Trainer::probe_step`], on a network drawn afresh,
+/// so that the run itself is untouched) is counted, its heap beyond the weights, their
+/// gradients and AdamW's two moments (four copies of the parameters, counted once) is
+/// multiplied by the batch, and [`TRAINING_MARGIN`] is added; the writing of a checkpoint
+/// ([`CHECKPOINT_BYTES_PER_PARAMETER`]) is the other candidate for the peak. `resumed`: the batch and crop are the run's own, so the advice is
+/// another machine. Returns the `memory:` line of a run that fits; `None` when nothing could be
+/// checked (no counting allocator, no `/proc`, or a probe step that failed: the run's own first
+/// step will say why).
+pub fn check_training_memory(
+    trainer: &Trainer,
+    batch: &Batch,
+    max_memory_gib: Option<f64>,
+    resumed: bool,
+) -> Result<Option<String>, CliError> {
+    if !counting() {
+        return Ok(None);
+    }
+    let resident = proc_kib("/proc/self/status", "VmRSS:").unwrap_or(0.0);
+    let Some((limit, what)) = memory_limit(max_memory_gib, resident) else {
+        return Ok(None);
+    };
+    let (stepped, probe) = heap_use_during(|| trainer.probe_step(batch));
+    if stepped.is_err() {
+        return Ok(None);
+    }
+    let parameters = trainer.net.parameter_count() as f64;
+    let fixed = probe.retained as f64 + 4.0 * 4.0 * parameters;
+    let per_sample = (probe.peak as f64 - fixed).max(0.0);
+    let with_margin = |heap: f64| resident + heap * (1.0 + TRAINING_MARGIN);
+    let checkpoint = with_margin(CHECKPOINT_BYTES_PER_PARAMETER * parameters);
+    let need = |b: usize| with_margin(fixed + b as f64 * per_sample).max(checkpoint);
+    let (b, [_, _, h, w]) = (
+        trainer.args.batch,
+        batch.left.shape().try_into().unwrap_or([0; 4]),
+    );
+    let plural = if b == 1 { "" } else { "s" };
+    let step = format!("this run ({b} crop{plural} of {w}×{h} per step)");
+    if need(b) <= limit {
+        return Ok(Some(format!(
+            "memory: {step} needs about {:.2} GiB of the {:.2} allowed",
+            need(b) / GIB,
+            limit / GIB
+        )));
+    }
+    let advice = match ((1..b).rev().find(|&k| need(k) <= limit), resumed) {
+        (_, true) => "resume the run on a machine with more memory".to_string(),
+        _ if checkpoint > limit => format!(
+            "its checkpoints alone need about {:.2} GiB ({parameters} parameters)",
+            checkpoint / GIB
+        ),
+        (Some(1), false) => "use --batch 1, or a smaller --crop".to_string(),
+        (Some(k), false) => format!("use --batch {k} or less, or a smaller --crop"),
+        (None, false) => "use a smaller --crop".to_string(),
+    };
+    Err(CliError::input(format!(
+        "{step} would need about {:.2} GiB, more than {what} ({:.2} GiB): {advice}",
+        need(b) / GIB,
+        limit / GIB
     )))
 }
 

@@ -1,7 +1,8 @@
 //! `dmio train`: trains a preset on procedural scenes or a dataset, with a progress bar,
 //! validation, checkpoints every K steps and on Ctrl-C, and `--resume`.
 
-use super::common::CliError;
+use super::common::{peak_memory_mib, CliError};
+use super::memory::{check_max_memory, check_training_memory};
 use crate::data::{Photos, SceneGenerator};
 use crate::train::args::{parse_training, DataSpec, TrainArgs};
 use crate::train::run::{run as run_loop, Event, Outcome, RunOptions, ValidationSet};
@@ -141,6 +142,11 @@ pub struct TrainCliArgs {
     /// Stop (with a checkpoint) once this many steps are done: one stretch of a longer run.
     #[arg(long)]
     pub stop_at: Option<u64>,
+    /// Refuse the run, before its first step, if a step would take more than this many GiB
+    /// (the whole process), estimated from one step on one sample (default: what the process
+    /// holds plus the memory the system has available).
+    #[arg(long, value_name = "GiB")]
+    pub max_memory: Option<f64>,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -290,6 +296,7 @@ fn aloe_dir() -> Option<PathBuf> {
 
 /// Runs `dmio train`.
 pub fn run(args: &TrainCliArgs) -> Result<(), CliError> {
+    check_max_memory(args.max_memory)?;
     let (mut trainer, out, options) = match &args.resume {
         Some(dir) => {
             args.check_no_settings()?;
@@ -315,8 +322,6 @@ pub fn run(args: &TrainCliArgs) -> Result<(), CliError> {
                     out.display()
                 )));
             }
-            std::fs::create_dir_all(&out)
-                .map_err(|e| CliError::input(format!("{}: cannot create: {e}", out.display())))?;
             let trainer = Trainer::new(args.settings()?).map_err(train_error)?;
             (trainer, out, args.run_options(None))
         }
@@ -334,6 +339,16 @@ pub fn run(args: &TrainCliArgs) -> Result<(), CliError> {
                 .map_err(train_error)?,
         ),
     };
+    if trainer.steps_done() < settings.steps {
+        let next = source.batch(trainer.steps_done()).map_err(train_error)?;
+        let resumed = args.resume.is_some();
+        if let Some(line) = check_training_memory(&trainer, &next, args.max_memory, resumed)? {
+            eprintln!("{line}");
+        }
+    }
+    // Created only now, so that a run refused above leaves nothing behind.
+    std::fs::create_dir_all(&out)
+        .map_err(|e| CliError::input(format!("{}: cannot create: {e}", out.display())))?;
     let mut validation: Vec<ValidationSet> = Vec::new();
     if options.validate_every > 0 {
         validation.push(procedural_set(&generator, options.validate_scenes));
@@ -365,9 +380,10 @@ pub fn run(args: &TrainCliArgs) -> Result<(), CliError> {
         Outcome::Interrupted => "interrupted",
     };
     eprintln!(
-        "train: {what} after {done} of {} steps; checkpoint in {}",
+        "train: {what} after {done} of {} steps; checkpoint in {}; peak memory {:.1} MiB",
         settings.steps,
-        out.display()
+        out.display(),
+        peak_memory_mib()
     );
     Ok(())
 }

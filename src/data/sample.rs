@@ -1,6 +1,7 @@
 //! One training sample (a stereo pair with its ground truth) and a batch of them.
 
 use super::DataError;
+use crate::tensor::layout::narrow;
 use crate::tensor::Tensor;
 
 /// A rectified stereo pair with the left view's ground-truth disparity.
@@ -142,6 +143,18 @@ impl Batch {
             disparity: cat(&|s| &s.disparity, 1),
             valid: cat(&|s| &s.valid, 1),
             filled: None,
+        }
+    }
+
+    /// The first sample alone, as a batch of one.
+    pub fn first_sample(&self) -> Self {
+        let first = |t: &Tensor<f32>| narrow(t, 0, 0, 1);
+        Self {
+            left: first(&self.left),
+            right: first(&self.right),
+            disparity: first(&self.disparity),
+            valid: first(&self.valid),
+            filled: self.filled.as_ref().map(|(d, v)| (first(d), first(v))),
         }
     }
 }

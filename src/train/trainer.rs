@@ -127,6 +127,16 @@ impl Trainer {
         }
     }
 
+    /// One step of this run's settings at this run's step, taken by a network of its config
+    /// drawn afresh, on the first sample of `batch`; this trainer is left as it was. The memory
+    /// such a step takes is what one sample of this run's steps takes (the check of
+    /// `cli::memory::check_training_memory`).
+    pub fn probe_step(&self, batch: &Batch) -> Result<StepStats, TrainError> {
+        let net = Dmio::new(self.net.config.clone(), self.args.seed);
+        let mut probe = Self::resume(net, self.args.clone(), self.step);
+        probe.step(&batch.first_sample())
+    }
+
     /// Optimiser steps done so far.
     pub fn steps_done(&self) -> u64 {
         self.step

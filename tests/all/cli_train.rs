@@ -231,3 +231,97 @@ fn misuse_of_resume_and_out_is_refused() {
         "--matching-loss: a resumed run keeps",
     );
 }
+
+/// The number just before `unit` after `after` in `text`.
+fn number_after(text: &str, after: &str, unit: &str) -> f64 {
+    let start = text
+        .find(after)
+        .unwrap_or_else(|| panic!("{after:?} not in {text}"))
+        + after.len();
+    let rest = &text[start..];
+    let end = rest
+        .find(unit)
+        .unwrap_or_else(|| panic!("{unit:?} not in {rest}"));
+    rest[..end].trim().parse().unwrap()
+}
+
+/// The memory check before the first step (`dmio::cli::memory::check_training_memory`): the
+/// default `tiny` run (4 crops of 128×256) peaks at 1.80 GiB resident here (`/usr/bin/time`
+/// of complete runs), so under `--max-memory 1` it is refused before its folder exists, with a
+/// smaller batch as the advice; a run that fits prints its estimate, near the peak it reports;
+/// a resumed run that does not fit is refused with its checkpoint left as it was.
+#[test]
+fn a_run_whose_steps_do_not_fit_is_refused_before_its_first_step() {
+    let root = tempfile::tempdir().unwrap();
+    let big = root.path().join("big");
+    let refused = dmio()
+        .args([
+            "--preset",
+            "tiny",
+            "--steps",
+            "2",
+            "--max-memory",
+            "1",
+            "--out",
+        ])
+        .arg(&big)
+        .output()
+        .unwrap();
+    let msg = String::from_utf8_lossy(&refused.stderr);
+    assert_eq!(refused.status.code(), Some(2), "{msg}");
+    assert!(
+        msg.starts_with("error: this run (4 crops of 256×128 per step) would need about"),
+        "{msg}"
+    );
+    assert!(
+        msg.contains("more than the --max-memory limit (1.00 GiB): use --batch"),
+        "{msg}"
+    );
+    // Measured 1.86 GiB; the band allows another machine's allocator.
+    let need = number_after(&msg, "would need about", "GiB");
+    assert!(
+        (1.6..=2.4).contains(&need),
+        "estimate {need} GiB against 1.80 measured"
+    );
+    assert!(!big.exists(), "the refused run created its folder");
+    let bad = dmio()
+        .args(["--preset", "tiny", "--max-memory=-2", "--out"])
+        .arg(&big)
+        .output()
+        .unwrap();
+    let msg = String::from_utf8_lossy(&bad.stderr);
+    assert_eq!(bad.status.code(), Some(2), "{msg}");
+    assert!(
+        msg.contains("--max-memory -2: must be a positive number of GiB"),
+        "{msg}"
+    );
+    assert!(!big.exists());
+
+    let small = root.path().join("small");
+    let fits = ok(fresh(&small, &["--stop-at", "1", "--max-memory", "8"]));
+    let msg = String::from_utf8_lossy(&fits.stderr);
+    let need = number_after(&msg, "(1 crop of 64×32 per step) needs about", "GiB") * 1024.0;
+    let peak = number_after(&msg, "peak memory", "MiB");
+    // At these small crops the checkpoint's writing sets the peak, not the steps: the estimate
+    // (the process as it stands and 48 bytes per parameter, plus 15 %) was 348 MiB against a
+    // 317 MiB peak (+10 %).
+    assert!(
+        (0.85..=1.4).contains(&(need / peak)),
+        "estimate {need:.0} MiB, peak {peak:.0} MiB"
+    );
+
+    let before = weights(&small);
+    let resumed = dmio()
+        .arg("--resume")
+        .arg(&small)
+        .args(["--max-memory", "0.01"])
+        .output()
+        .unwrap();
+    let msg = String::from_utf8_lossy(&resumed.stderr);
+    assert_eq!(resumed.status.code(), Some(2), "{msg}");
+    assert!(
+        msg.contains("resume the run on a machine with more memory"),
+        "{msg}"
+    );
+    assert_eq!(weights(&small), before);
+}
