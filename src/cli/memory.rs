@@ -1,10 +1,10 @@
-//! Refusing a pair too large for the memory before the network runs out of it.
+//! Refusing a pair, or a training run, too large for the memory before it runs out of it.
 //!
 //! A phone's 12-megapixel pair needs 19.3 GiB with the bundled model (measured at 4000 × 3000,
 //! in 400 s on 2 cores), and a process that asks for more than the machine has is killed without
-//! a word. So before
-//! the network runs on a large pair, [`check_memory`] estimates what the run will take and
-//! refuses with a message that says how much and what to do instead.
+//! a word. So before the network runs on a large pair, [`check_memory`] estimates what the run
+//! will take and refuses with a message that says how much and what to do instead;
+//! [`check_training_memory`] does the same for `dmio train` before its first step.
 //!
 //! The estimate is measured, not modelled: the network runs first on the pair's top
 //! [`PROBE_ROWS`] rows, at its full width (the all-pairs correlation grows with the width), and
@@ -258,10 +258,10 @@ pub fn check_max_memory(gib: Option<f64>) -> Result<(), CliError> {
 /// so that the run itself is untouched) is counted, its heap beyond the weights, their
 /// gradients and AdamW's two moments (four copies of the parameters, counted once) is
 /// multiplied by the batch, and [`TRAINING_MARGIN`] is added; the writing of a checkpoint
-/// ([`CHECKPOINT_BYTES_PER_PARAMETER`]) is the other candidate for the peak. `resumed`: the batch and crop are the run's own, so the advice is
-/// another machine. Returns the `memory:` line of a run that fits; `None` when nothing could be
-/// checked (no counting allocator, no `/proc`, or a probe step that failed: the run's own first
-/// step will say why).
+/// ([`CHECKPOINT_BYTES_PER_PARAMETER`]) is the other candidate for the peak. `resumed`: the
+/// batch and crop are the run's own, so the advice is another machine. Returns the `memory:`
+/// line of a run that fits; `None` when nothing could be checked (no counting allocator, no
+/// `/proc`, or a probe step that failed: the run's own first step will say why).
 pub fn check_training_memory(
     trainer: &Trainer,
     batch: &Batch,
@@ -279,40 +279,85 @@ pub fn check_training_memory(
     if stepped.is_err() {
         return Ok(None);
     }
-    let parameters = trainer.net.parameter_count() as f64;
-    let fixed = probe.retained as f64 + 4.0 * 4.0 * parameters;
-    let per_sample = (probe.peak as f64 - fixed).max(0.0);
-    let with_margin = |heap: f64| resident + heap * (1.0 + TRAINING_MARGIN);
-    let checkpoint = with_margin(CHECKPOINT_BYTES_PER_PARAMETER * parameters);
-    let need = |b: usize| with_margin(fixed + b as f64 * per_sample).max(checkpoint);
+    let estimate = TrainingEstimate::new(probe, trainer.net.parameter_count(), resident);
     let (b, [_, _, h, w]) = (
         trainer.args.batch,
         batch.left.shape().try_into().unwrap_or([0; 4]),
     );
     let plural = if b == 1 { "" } else { "s" };
     let step = format!("this run ({b} crop{plural} of {w}×{h} per step)");
-    if need(b) <= limit {
+    let need = estimate.need(b);
+    if need <= limit {
         return Ok(Some(format!(
             "memory: {step} needs about {:.2} GiB of the {:.2} allowed",
-            need(b) / GIB,
+            need / GIB,
             limit / GIB
         )));
     }
-    let advice = match ((1..b).rev().find(|&k| need(k) <= limit), resumed) {
-        (_, true) => "resume the run on a machine with more memory".to_string(),
-        _ if checkpoint > limit => format!(
-            "its checkpoints alone need about {:.2} GiB ({parameters} parameters)",
-            checkpoint / GIB
-        ),
-        (Some(1), false) => "use --batch 1, or a smaller --crop".to_string(),
-        (Some(k), false) => format!("use --batch {k} or less, or a smaller --crop"),
-        (None, false) => "use a smaller --crop".to_string(),
-    };
     Err(CliError::input(format!(
-        "{step} would need about {:.2} GiB, more than {what} ({:.2} GiB): {advice}",
-        need(b) / GIB,
-        limit / GIB
+        "{step} would need about {:.2} GiB, more than {what} ({:.2} GiB): {}",
+        need / GIB,
+        limit / GIB,
+        estimate.advice(b, limit, resumed)
     )))
+}
+
+/// A training run's memory, from a one-sample probe step ([`check_training_memory`]).
+struct TrainingEstimate {
+    /// What the process holds before the run, in bytes.
+    resident: f64,
+    /// Heap bytes that do not grow with the batch: scratch, weights, gradients, moments.
+    fixed: f64,
+    /// Heap bytes per sample of a step.
+    per_sample: f64,
+    /// Resident bytes at a checkpoint's writing.
+    checkpoint: f64,
+    /// The network's parameters.
+    parameters: usize,
+}
+
+impl TrainingEstimate {
+    fn new(probe: HeapUse, parameters: usize, resident: f64) -> Self {
+        let fixed = probe.retained as f64 + 4.0 * 4.0 * parameters as f64;
+        let mut estimate = Self {
+            resident,
+            fixed,
+            per_sample: (probe.peak as f64 - fixed).max(0.0),
+            checkpoint: 0.0,
+            parameters,
+        };
+        estimate.checkpoint =
+            estimate.with_margin(CHECKPOINT_BYTES_PER_PARAMETER * parameters as f64);
+        estimate
+    }
+
+    /// Resident bytes for `heap` bytes of heap: the process as it stands plus the heap and
+    /// [`TRAINING_MARGIN`].
+    fn with_margin(&self, heap: f64) -> f64 {
+        self.resident + heap * (1.0 + TRAINING_MARGIN)
+    }
+
+    /// The run's peak at `batch` samples per step: its steps' or its checkpoints'.
+    fn need(&self, batch: usize) -> f64 {
+        let step = self.with_margin(self.fixed + batch as f64 * self.per_sample);
+        step.max(self.checkpoint)
+    }
+
+    /// How to make a run of `batch` samples per step fit in `limit` bytes.
+    fn advice(&self, batch: usize, limit: f64, resumed: bool) -> String {
+        let fits = (1..batch).rev().find(|&k| self.need(k) <= limit);
+        match (fits, resumed) {
+            (_, true) => "resume the run on a machine with more memory".to_string(),
+            _ if self.checkpoint > limit => format!(
+                "its checkpoints alone need about {:.2} GiB ({} parameters)",
+                self.checkpoint / GIB,
+                self.parameters
+            ),
+            (Some(1), false) => "use --batch 1, or a smaller --crop".to_string(),
+            (Some(k), false) => format!("use --batch {k} or less, or a smaller --crop"),
+            (None, false) => "use a smaller --crop".to_string(),
+        }
+    }
 }
 
 /// The least whole factor `s` for which a run of `run` bytes, `s` times smaller per side (`s²`
@@ -362,6 +407,34 @@ mod tests {
         assert_eq!(resident_estimate(2.0 * GIB), 2.5 * GIB);
         assert_eq!(resident_estimate(4.0 * GIB), 5.0 * GIB);
         assert_eq!(resident_estimate(10.0 * GIB), 11.0 * GIB);
+    }
+
+    #[test]
+    fn a_training_step_grows_with_the_batch_and_the_advice_is_the_largest_that_fits() {
+        // 2²⁰ parameters: 16 MiB of weights, gradients and moments, 48 MiB at a checkpoint; the
+        // probe's peak 116 MiB, so 100 MiB per sample. Resident memory left out (0).
+        let mib = (1 << 20) as f64;
+        let probe = HeapUse {
+            peak: 116 << 20,
+            retained: 0,
+        };
+        let estimate = TrainingEstimate::new(probe, 1 << 20, 0.0);
+        let close = |a: f64, b: f64| (a - b).abs() < 1e-6 * b;
+        assert!(close(estimate.need(4), (16.0 + 400.0) * 1.15 * mib));
+        assert!(close(estimate.need(2), (16.0 + 200.0) * 1.15 * mib));
+        // Batch 3 needs 363 MiB, batch 2 248 MiB.
+        let advice = |limit_mib: f64, resumed| estimate.advice(4, limit_mib * mib, resumed);
+        assert_eq!(
+            advice(300.0, false),
+            "use --batch 2 or less, or a smaller --crop"
+        );
+        assert_eq!(advice(140.0, false), "use --batch 1, or a smaller --crop");
+        assert_eq!(advice(100.0, false), "use a smaller --crop");
+        assert!(advice(50.0, false).starts_with("its checkpoints alone need about 0.05 GiB"));
+        assert_eq!(
+            advice(300.0, true),
+            "resume the run on a machine with more memory"
+        );
     }
 
     #[test]
