@@ -3,7 +3,7 @@
 //! written, with the reduction that would fit; a pair that fits runs as it would without the check.
 //! With the bundled model on the Aloe pair of `assets/aloe/`.
 
-use crate::common::{dmio, s};
+use crate::common::{dmio, number_after, s};
 use std::path::{Path, PathBuf};
 use std::process::Output;
 
@@ -15,18 +15,6 @@ fn aloe(name: &str) -> PathBuf {
 
 fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
-}
-
-/// The number just before `unit` after `after` in `text`, e.g. `"about 2.61 GiB"`.
-fn number_after(text: &str, after: &str, unit: &str) -> f64 {
-    let rest = &text[text
-        .find(after)
-        .unwrap_or_else(|| panic!("{after:?} not in {text}"))
-        + after.len()..];
-    let end = rest
-        .find(unit)
-        .unwrap_or_else(|| panic!("{unit:?} not after {after:?} in {text}"));
-    rest[..end].trim().parse().unwrap()
 }
 
 /// Full-size Aloe (1282 × 1110) with the bundled model peaks at 2.4 GiB resident (`VmHWM` of

@@ -2,6 +2,7 @@
 //! killed with SIGKILL mid-way and resumed, end with the bytes of the uninterrupted run's weights;
 //! misuse of `--resume` and `--out` is refused with exit code 2.
 
+use crate::common::number_after;
 use std::path::Path;
 use std::process::{Command, Output};
 use std::time::{Duration, Instant};
@@ -230,19 +231,6 @@ fn misuse_of_resume_and_out_is_refused() {
         &["--matching-loss", "1"],
         "--matching-loss: a resumed run keeps",
     );
-}
-
-/// The number just before `unit` after `after` in `text`.
-fn number_after(text: &str, after: &str, unit: &str) -> f64 {
-    let start = text
-        .find(after)
-        .unwrap_or_else(|| panic!("{after:?} not in {text}"))
-        + after.len();
-    let rest = &text[start..];
-    let end = rest
-        .find(unit)
-        .unwrap_or_else(|| panic!("{unit:?} not in {rest}"));
-    rest[..end].trim().parse().unwrap()
 }
 
 /// The memory check before the first step (`dmio::cli::memory::check_training_memory`): the

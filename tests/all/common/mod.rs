@@ -260,3 +260,16 @@ pub fn dmio(args: &[&str]) -> std::process::Output {
         .output()
         .unwrap()
 }
+
+/// The number just before `unit` that follows `after` in `text`, e.g. `"about 2.61 GiB"`.
+pub fn number_after(text: &str, after: &str, unit: &str) -> f64 {
+    let start = text
+        .find(after)
+        .unwrap_or_else(|| panic!("{after:?} not in {text}"))
+        + after.len();
+    let rest = &text[start..];
+    let end = rest
+        .find(unit)
+        .unwrap_or_else(|| panic!("{unit:?} not after {after:?} in {text}"));
+    rest[..end].trim().parse().unwrap()
+}
