@@ -104,9 +104,10 @@ pub struct ModelArgs {
     /// then, if its disparities leave room, a second run enlarged by the largest U whose
     /// disparities still fit the volume's depth M (its 95th percentile times U at most 0.9·M,
     /// a rule chosen on procedural scenes: `examples/autoscale.rs`) and whose enlarged pair
-    /// has at most 2²¹ pixels.
-    #[arg(long, value_name = "U|auto", default_value = "1")]
-    pub upscale: Factor,
+    /// has at most 2²¹ pixels. Default: auto for `dmio infer`, 1 for `dmio eval` (which measures
+    /// the settings it is given).
+    #[arg(long, value_name = "U|auto")]
+    pub upscale: Option<Factor>,
     /// Run the network's refinement this many times, each pass on the previous one's answer,
     /// 1 to 16 (default: the config's). Needs a network with a refinement.
     #[arg(long, value_name = "P")]
@@ -253,6 +254,19 @@ fn shorten(message: &str, n: usize) -> String {
 }
 
 impl ModelArgs {
+    /// These options with `--upscale` set to `default` if it was not given.
+    pub fn with_default_upscale(&self, default: Factor) -> ModelArgs {
+        ModelArgs {
+            upscale: Some(self.upscale.unwrap_or(default)),
+            ..self.clone()
+        }
+    }
+
+    /// `--upscale`, 1 if it was not given (see [`ModelArgs::with_default_upscale`]).
+    fn upscale(&self) -> Factor {
+        self.upscale.unwrap_or(Factor::Fixed(1))
+    }
+
     /// Checks the options that need no file: `--iters` range, `--max-disp`, `--upscale`,
     /// `--refinement-passes`, the preset name.
     /// Run before anything is read, so a bad option fails at once.
@@ -260,14 +274,14 @@ impl ModelArgs {
         if let Some(n) = self.iters {
             check_iters(n)?;
         }
-        if let Factor::Fixed(u) = self.upscale {
+        if let Factor::Fixed(u) = self.upscale() {
             if !(1..=MAX_UPSCALE).contains(&u) {
                 return Err(CliError::input(format!(
                     "--upscale {u}: the factor must be between 1 and {MAX_UPSCALE}"
                 )));
             }
         }
-        let u = self.upscale.depth_factor();
+        let u = self.upscale().depth_factor();
         // The network's cost volume is `M·U` deep, which its 1/32-resolution stages must divide.
         match self.max_disp {
             Some(m) if m == 0 || !(m * u).is_multiple_of(32) => {
@@ -350,7 +364,7 @@ impl ModelArgs {
         if let Some(m) = self.max_disp {
             config.max_disp = m;
         }
-        config.max_disp *= self.upscale.depth_factor();
+        config.max_disp *= self.upscale().depth_factor();
         if let Some(passes) = self.refinement_passes {
             if config.refinement == 0 {
                 return Err(CliError::input(format!(
@@ -378,7 +392,7 @@ impl ModelArgs {
         Ok(Model {
             net,
             iters,
-            upscale: self.upscale,
+            upscale: self.upscale(),
             max_memory: self.max_memory,
         })
     }

@@ -273,7 +273,8 @@ pub fn run(args: &EvalArgs) -> Result<(), CliError> {
                 false => downscale_sample(pair, k, &l)?,
             };
             let views = (&pair.left, &pair.right);
-            let (pred, used) = run_network(&model, views, Some(k), &progress, "", &mut clock)?;
+            let reduced = Some((k, args.downscale));
+            let (pred, used) = run_network(&model, views, reduced, &progress, "", &mut clock)?;
             let pred = restore_size(pred, k, size, args.keep_size);
             progress.finish();
             let protocol = Protocol::of(None);

@@ -104,14 +104,17 @@ pub struct InferArgs {
     /// disparities, then the network runs at the smallest reduction K at which they fit the
     /// cost volume (their 95th percentile at most 0.9·M, the rule of --upscale auto) and the
     /// pair has at most 2²¹ pixels.
-    #[arg(long, value_name = "K|auto", default_value = "1")]
-    pub downscale: Factor,
+    /// Default: as `--downscale auto --keep-size` (reduced only if the pair needs it, the
+    /// outputs at the pair's own size); `--downscale 1` runs the pair as it is.
+    #[arg(long, value_name = "K|auto")]
+    pub downscale: Option<Factor>,
     /// With --downscale: bring the disparity back to the pair's own size and pixels, enlarged
-    /// onto the K×K blocks (bilinear) and multiplied by K.
+    /// onto the K×K blocks (bilinear) and multiplied by K (the default without --downscale).
     #[arg(long)]
     pub keep_size: bool,
     #[command(flatten)]
-    /// The network options (checkpoint, preset, iterations, maximum disparity, upscale).
+    /// The network options (checkpoint, preset, iterations, maximum disparity, upscale; here
+    /// `--upscale` defaults to auto).
     pub model: ModelArgs,
     #[command(flatten)]
     /// Where the disparity map goes: `--out` (PFM), `--png16` (KITTI PNG), `--color` (Turbo PNG).
@@ -122,11 +125,12 @@ pub struct InferArgs {
 /// each stage label (e.g. the sample's name). The time counts as network time. Returns the
 /// disparity and the enlargement it was run at (with `--upscale auto`, the one chosen).
 /// Each run is first checked against the memory ([`check_memory`]); `downscale` is the
-/// `--downscale` the pair was reduced by, for the advice of a refusal (`None`: not an option).
+/// reduction the pair was run at and the `--downscale` that chose it, for the advice of a
+/// refusal (`None`: not an option).
 pub fn run_network(
     model: &Model,
     (left, right): (&Tensor<f32>, &Tensor<f32>),
-    downscale: Option<usize>,
+    downscale: Option<(usize, Factor)>,
     progress: &Progress,
     prefix: &str,
     clock: &mut RunClock,
@@ -157,10 +161,14 @@ pub fn run_network(
 }
 
 /// How to run a pair `s` times smaller (per side) than the run at enlargement `u` that
-/// [`check_memory`] refused: a smaller enlargement, or a larger `--downscale`.
-fn smaller_run(upscale: Factor, u: usize, downscale: Option<usize>, s: usize) -> String {
+/// [`check_memory`] refused: a smaller enlargement, or a larger `--downscale` (auto, if it did
+/// not choose this run's).
+fn smaller_run(upscale: Factor, u: usize, downscale: Option<(usize, Factor)>, s: usize) -> String {
     match (u, downscale) {
-        (1, Some(k)) => format!(
+        (1, Some((k, Factor::Auto))) => {
+            format!("run it at least {s} times smaller (--downscale {})", k * s)
+        }
+        (1, Some((k, Factor::Fixed(_)))) => format!(
             "run it at least {s} times smaller (--downscale {}, or --downscale auto)",
             k * s
         ),
@@ -226,22 +234,35 @@ pub fn describe(disp: &Tensor<f32>) -> String {
     format!("disparity {w}x{h}: min {lo:.3} px, max {hi:.3} px")
 }
 
+impl InferArgs {
+    /// `--downscale` and `--keep-size` as given, or, without `--downscale`, the default: auto,
+    /// with the outputs at the pair's size.
+    fn scale(&self) -> (Factor, bool) {
+        match self.downscale {
+            Some(k) => (k, self.keep_size),
+            None => (Factor::Auto, true),
+        }
+    }
+}
+
 /// `dmio infer`: every check (options, output folders, images, checkpoint) before the network
 /// runs; then the network; then the outputs, each written atomically.
 pub fn run(args: &InferArgs) -> Result<(), CliError> {
     let mut clock = RunClock::new();
-    args.model.check()?;
+    let model_args = args.model.with_default_upscale(Factor::Auto);
+    model_args.check()?;
     if args.output.paths().is_empty() {
         return Err(CliError::input(
             "nothing to write: give --out D.pfm, --png16 D.png and/or --color D_color.png",
         ));
     }
-    check_downscale(args.downscale)?;
+    let (downscale, keep_size) = args.scale();
+    check_downscale(downscale)?;
     args.output.check()?;
     let pair = read_pair(&args.left, &args.right)?;
-    let model = args.model.load()?;
+    let model = model_args.load()?;
     let mut progress = Progress::new(Stage::count(model.iters), args.model.quiet);
-    let k = match args.downscale {
+    let k = match downscale {
         Factor::Fixed(k) => k,
         Factor::Auto => choose_downscale(
             &model,
@@ -253,10 +274,11 @@ pub fn run(args: &InferArgs) -> Result<(), CliError> {
     };
     let size = size_of(&pair.0);
     let (left, right) = downscale_pair(pair, k, &args.left)?;
-    let (disp, u) = run_network(&model, (&left, &right), Some(k), &progress, "", &mut clock)?;
-    let disp = restore_size(disp, k, size, args.keep_size);
+    let reduced = Some((k, downscale));
+    let (disp, u) = run_network(&model, (&left, &right), reduced, &progress, "", &mut clock)?;
+    let disp = restore_size(disp, k, size, keep_size);
     progress.finish();
-    if args.downscale == Factor::Auto {
+    if downscale == Factor::Auto {
         println!("--downscale auto: ran at K = {k}");
     }
     if model.upscale == Factor::Auto {

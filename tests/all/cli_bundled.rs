@@ -98,6 +98,8 @@ fn downscale_runs_the_network_on_the_box_filtered_pair() {
         s(&rf),
         "--downscale",
         "2",
+        "--upscale",
+        "1",
         "--out",
         s(&a),
         "--quiet",
@@ -108,6 +110,10 @@ fn downscale_runs_the_network_on_the_box_filtered_pair() {
         s(&ls),
         "--right",
         s(&rs),
+        "--downscale",
+        "1",
+        "--upscale",
+        "1",
         "--out",
         s(&b),
         "--quiet",
@@ -157,4 +163,50 @@ fn eval_downscale_takes_the_centre_of_each_ground_truth_block() {
         48 * 40,
         "every reduced pixel has a centre value"
     );
+}
+
+/// `dmio infer`'s default is `--downscale auto --keep-size --upscale auto`: a 640×320 window of
+/// full-size Aloe (its plant, disparities up to about 200 px, beyond the bundled model's 96) is
+/// reduced by the rule, run, and its map comes back at 640×320 in the window's pixels; the
+/// default writes the same bytes as those options spelled out, and as the K and U it reports
+/// given as fixed factors.
+#[test]
+fn infer_s_default_reduces_a_pair_beyond_the_volume_and_keeps_its_size() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n);
+    let aloe = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/aloe");
+    for (jpg, png) in [("aloeL.jpg", "l.png"), ("aloeR.jpg", "r.png")] {
+        let full = image::open(aloe.join(jpg)).unwrap().to_rgb8();
+        image::imageops::crop_imm(&full, 320, 384, 640, 320)
+            .to_image()
+            .save(p(png))
+            .unwrap();
+    }
+    let (l, r) = (p("l.png"), p("r.png"));
+    let run = |extra: &[&str], out: &str| {
+        let out = p(out);
+        let pair = ["infer", "--left", s(&l), "--right", s(&r)];
+        let stdout = dmio(&[&pair[..], extra, &["--quiet", "--out", s(&out)]].concat());
+        (stdout, std::fs::read(out).unwrap())
+    };
+    let (stdout, default) = run(&[], "default.pfm");
+    let factor = |prefix: &str| -> String {
+        let line = stdout.lines().find(|l| l.starts_with(prefix));
+        line.unwrap_or_else(|| panic!("no {prefix:?} in {stdout}"))[prefix.len()..].to_string()
+    };
+    let (k, u) = (
+        factor("--downscale auto: ran at K = "),
+        factor("--upscale auto: ran at U = "),
+    );
+    assert_ne!(k, "1", "a pair beyond the volume was not reduced");
+    assert!(stdout.contains("disparity 640x320"), "{stdout}");
+    let named = ["--downscale", "auto", "--keep-size", "--upscale", "auto"];
+    assert_eq!(run(&named, "named.pfm").1, default);
+    let fixed = ["--downscale", &k, "--keep-size", "--upscale", &u];
+    assert_eq!(run(&fixed, "fixed.pfm").1, default);
+    // Without --keep-size, an explicit --downscale keeps the reduced size.
+    let (reduced, _) = run(&["--downscale", &k, "--upscale", &u], "reduced.pfm");
+    let k: usize = k.parse().unwrap();
+    let size = format!("disparity {}x{}", 640 / k, 320 / k);
+    assert!(reduced.contains(&size), "{reduced}");
 }

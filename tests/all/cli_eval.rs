@@ -130,6 +130,11 @@ fn eval_prints_the_hand_computed_metrics() {
         s(&r),
         "--weights",
         s(&ckpt),
+        // eval's defaults (infer's are auto).
+        "--downscale",
+        "1",
+        "--upscale",
+        "1",
         "--out",
         s(&pred_path),
         "--quiet",

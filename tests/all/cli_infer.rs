@@ -276,6 +276,10 @@ fn binary_writes_the_prediction_in_every_format() {
         s(&p("w.safetensors")),
         "--iters",
         "2",
+        "--downscale",
+        "1",
+        "--upscale",
+        "1",
         "--out",
         s(&p("d.pfm")),
         "--png16",
@@ -372,6 +376,10 @@ fn gray_and_16_bit_inputs_bare_state_dicts_and_overrides() {
             "tiny",
             "--iters",
             "1",
+            "--downscale",
+            "1",
+            "--upscale",
+            "1",
             "--out",
             s(&p("d.pfm")),
         ]));
@@ -402,6 +410,10 @@ fn gray_and_16_bit_inputs_bare_state_dicts_and_overrides() {
         "1",
         "--max-disp",
         "128",
+        "--downscale",
+        "1",
+        "--upscale",
+        "1",
         "--out",
         s(&p("d.pfm")),
     ]));
@@ -447,7 +459,7 @@ fn upscale_auto_enlarges_by_the_rule_s_factor() {
         ));
         (stdout, read_pfm(Path::new(&d)))
     };
-    let (_, first) = run(&[], "first.pfm");
+    let (_, first) = run(&["--upscale", "1"], "first.pfm");
     let u = documented_auto_factor(&first, 96.0);
     assert!(
         u > 1,
@@ -465,6 +477,10 @@ fn upscale_auto_enlarges_by_the_rule_s_factor() {
     );
     assert_eq!(bits(&auto), bits(&fixed));
     assert_ne!(bits(&auto), bits(&first));
+    // auto is `dmio infer`'s default.
+    let (stdout, default) = run(&[], "default.pfm");
+    assert!(stdout.contains(&format!("ran at U = {u}")), "{stdout}");
+    assert_eq!(bits(&default), bits(&auto));
 }
 
 /// Where the first answer leaves no room (an untrained network's disparities spread over the

@@ -36,7 +36,11 @@ fn a_full_size_pair_beyond_the_limit_is_refused_with_the_reduction_that_fits() {
         "--quiet",
     ];
     let limit = ["--max-memory", "1"];
-    for command in [vec!["infer"], vec!["eval", "--gt", s(&gt)]] {
+    // The network at the pair's own size: infer's default would reduce it, eval's does not.
+    for command in [
+        vec!["infer", "--downscale", "1"],
+        vec!["eval", "--gt", s(&gt)],
+    ] {
         let o = dmio(&[&command[..], &pair[..], &limit[..]].concat());
         let err = stderr(&o);
         assert_eq!(o.status.code(), Some(2), "{err}");
@@ -68,6 +72,17 @@ fn a_full_size_pair_beyond_the_limit_is_refused_with_the_reduction_that_fits() {
             "a file was written"
         );
     }
+    // infer's default reduces the pair to half size (0.7 GiB, README); below that, the advice
+    // is the next reduction, and no longer the auto that chose this one.
+    let o = dmio(&[&["infer"], &pair[..], &["--max-memory", "0.5"]].concat());
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.starts_with("error: the network on this 641×555 pair"),
+        "{err}"
+    );
+    assert!(err.ends_with("(--downscale 4)\n"), "{err}");
+    assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0);
 }
 
 /// A pair that fits: quarter-size Aloe under a generous `--max-memory` (which checks any pair
@@ -85,6 +100,8 @@ fn a_pair_that_fits_runs_unchanged_and_its_estimate_is_near_its_peak() {
         s(&r),
         "--downscale",
         "4",
+        "--upscale",
+        "1",
         "--quiet",
     ];
     let checked = dmio(
