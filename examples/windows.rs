@@ -1,0 +1,179 @@
+//! A measurement, not a feature (issue 8): does a larger test-time enlargement help once the cost
+//! volume is slid along the disparity axis so that the enlarged disparities fit it?
+//!
+//! `--upscale auto` stops at the largest `U` whose enlarged disparities fit the volume's depth
+//! `M`. At `U + 1` they no longer fit, but a volume that starts at `s` instead of 0 holds the
+//! disparities `s … s + M`: the right view shifted `s` pixels to the right (its first column
+//! repeated) turns a disparity `d` into `d − s`. Each window's answer plus `s` is a full answer
+//! that is right where the pixel's disparity lies inside the window; the windows are fused per
+//! pixel by the auto answer (enlarged, times `U + 1`): each pixel takes the window whose centre
+//! `s + M/2` is nearest to it. The windows start at `0, step, 2·step, …` up to the auto answer's
+//! largest value.
+//!
+//! On the small photographs of `examples/autoscale.rs` (validation-seed scenes rendered at
+//! 256×512, reduced twice), it prints the pooled bad-2 of the auto answer and of the fused
+//! answers at `U + 1` for a few steps.
+//!
+//! ```sh
+//! cargo run --release --example windows -- weights/dmio-tiny.safetensors
+//! ```
+
+#[path = "common/model.rs"]
+mod model;
+
+use dmio::cli::common::AUTO_SCALE;
+use dmio::data::{Batch, Photos, SceneGenerator, SceneParams};
+use dmio::dmio::model::Dmio;
+use dmio::dmio::rescale::{resize_map, shrink_disparity, MAX_UPSCALE};
+use dmio::eval::downscale::{box_downscale, downscale_ground_truth};
+use dmio::tensor::Tensor;
+use dmio::train::validation::{aloe_set, VALIDATION_SEED};
+use model::model_from_args;
+use std::error::Error;
+use std::path::Path;
+
+/// Scenes per disparity range.
+const SCENES: u64 = 4;
+/// Update iterations at inference.
+const ITERS: usize = 8;
+/// The largest disparities `D` of the small photographs before their reduction.
+const RANGES: [f64; 6] = [60.0, 80.0, 100.0, 120.0, 140.0, 160.0];
+/// The window steps compared, as shares of the depth `M`.
+const STEPS: [f64; 3] = [0.33, 0.42, 0.5];
+
+/// `[1, 3, H, W]` shifted `s` columns to the right, the first column repeated.
+fn shifted_right(view: &Tensor<f32>, s: usize) -> Tensor<f32> {
+    let w = view.shape()[3];
+    Tensor::from_fn(view.shape(), |i| {
+        let x = i % w;
+        view.data()[i - x + x.saturating_sub(s)]
+    })
+}
+
+/// Bad-2 pixels and valid pixels of a prediction against the pair's ground truth.
+fn bad2(pred: &Tensor<f32>, pair: &Batch) -> (usize, usize) {
+    let pixels = pred
+        .data()
+        .iter()
+        .zip(pair.disparity.data())
+        .zip(pair.valid.data());
+    pixels
+        .filter(|&((_, &g), &v)| v > 0.5 && g.is_finite())
+        .fold((0, 0), |(bad, n), ((&p, &g), _)| {
+            (bad + usize::from((p - g).abs() > 2.0), n + 1)
+        })
+}
+
+/// The fused answer at enlargement `u` with windows `step` pixels apart, chosen by `guide` (an
+/// answer at the pair's size).
+fn windowed(
+    net: &Dmio<f32>,
+    pair: &Batch,
+    u: usize,
+    step: usize,
+    guide: &Tensor<f32>,
+) -> Tensor<f32> {
+    let depth = net.config.max_disp as f32;
+    let big_guide = resize_map(guide, u as f64).map(|d| d * u as f32);
+    let top = big_guide.data().iter().fold(0.0f32, |a, &b| a.max(b));
+    let (left, right) = (
+        resize_map(&pair.left, u as f64),
+        resize_map(&pair.right, u as f64),
+    );
+    let mut fused = big_guide.data().to_vec();
+    let mut best = vec![f32::INFINITY; fused.len()];
+    let mut start = 0;
+    while start as f32 <= top {
+        let answer = net.infer(&left, &shifted_right(&right, start), ITERS);
+        let centre = start as f32 + depth / 2.0;
+        for (i, (&a, &g)) in answer.data().iter().zip(big_guide.data()).enumerate() {
+            if (g - centre).abs() < best[i] {
+                best[i] = (g - centre).abs();
+                fused[i] = a + start as f32;
+            }
+        }
+        start += step;
+    }
+    shrink_disparity(&Tensor::new(big_guide.shape(), fused), u)
+}
+
+/// `[B, C, H, W]` scene reduced twice, as a photograph is.
+fn reduced(pair: Batch) -> Batch {
+    let (disparity, valid) = downscale_ground_truth(&pair.disparity, &pair.valid, 2);
+    Batch {
+        left: box_downscale(&pair.left, 2),
+        right: box_downscale(&pair.right, 2),
+        disparity,
+        valid,
+        filled: None,
+    }
+}
+
+/// Bad-2 counts of the auto answer and of the fused answers at `U + 1`, one per step, and the
+/// auto `U`.
+fn measure(net: &Dmio<f32>, pair: &Batch) -> (usize, Vec<(usize, usize)>) {
+    let depth = net.config.max_disp;
+    let first = net.infer(&pair.left, &pair.right, ITERS);
+    let u = AUTO_SCALE.enlargement(&first, depth);
+    let auto = net.infer_upscaled(&pair.left, &pair.right, ITERS, u);
+    let mut counts = vec![bad2(&auto, pair)];
+    for &share in &STEPS {
+        let step = (share * depth as f64).round() as usize;
+        let fused = match u < MAX_UPSCALE {
+            true => windowed(net, pair, u + 1, step, &auto),
+            false => auto.clone(),
+        };
+        counts.push(bad2(&fused, pair));
+    }
+    (u, counts)
+}
+
+/// Bad-2 percentages of [`measure`]'s counts, ` / `-separated.
+fn percentages(counts: &[(usize, usize)]) -> String {
+    let shown: Vec<String> = counts
+        .iter()
+        .map(|(b, n)| format!("{:.2}", 100.0 * *b as f64 / (*n).max(1) as f64))
+        .collect();
+    shown.join(" / ")
+}
+
+fn main() -> Result<(), Box<dyn Error>> {
+    let net = model_from_args("windows")?;
+    let aloe = aloe_set(Path::new("assets/aloe"), 4)?.pairs.remove(0);
+    let aloe = Batch {
+        left: aloe.left,
+        right: aloe.right,
+        disparity: aloe.disparity,
+        valid: aloe.valid,
+        filled: None,
+    };
+    let (u, counts) = measure(&net, &aloe);
+    println!(
+        "Aloe, quarter size: U = {u}, bad-2 auto / steps {STEPS:?}: {}",
+        percentages(&counts)
+    );
+    // Pooled (bad, valid) for: auto, then each step at U + 1.
+    let mut pooled = vec![(0usize, 0usize); 1 + STEPS.len()];
+    for &d in &RANGES {
+        let params = SceneParams {
+            height: 256,
+            width: 512,
+            disparity: (1.0, d),
+            ..SceneParams::default()
+        };
+        let generator = SceneGenerator::new(params, Photos::bundled()?)?;
+        for i in 0..SCENES {
+            let pair = reduced(generator.batch(VALIDATION_SEED, i, 1));
+            let (u, counts) = measure(&net, &pair);
+            println!("D = {d}, scene {i}: U = {u}: {}", percentages(&counts));
+            for (p, (b, n)) in pooled.iter_mut().zip(counts) {
+                *p = (p.0 + b, p.1 + n);
+            }
+        }
+    }
+    println!(
+        "small photographs, pooled bad-2 (%), auto / windows at U + 1, steps {STEPS:?}: {}",
+        percentages(&pooled)
+    );
+    Ok(())
+}
