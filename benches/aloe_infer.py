@@ -190,7 +190,8 @@ def main(argv: list[str]) -> int:
             ours_wall, ours_rss, _, ours_err = run_child(
                 [str(BINARY), "infer", "--left", str(tmp / f"{size}_left.png"),
                  "--right", str(tmp / f"{size}_right.png"), "--weights", str(weights_path),
-                 "--preset", "dmio", "--iters", str(iters), "--out", str(ours_pfm), "--quiet"], env)
+                 "--preset", "dmio", "--iters", str(iters), "--downscale", "1", "--upscale", "1",
+                 "--out", str(ours_pfm), "--quiet"], env)
             ours_net = network_seconds(ours_err)
             torch_wall, torch_rss, torch_out, _ = run_child(
                 [sys.executable, __file__, "--torch-case", size, str(iters), str(weights_path),
