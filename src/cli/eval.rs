@@ -5,7 +5,7 @@ use super::common::{
     check_downscale, downscale_pair, read_pair, size_of, CliError, Factor, Model, ModelArgs,
     RunClock,
 };
-use super::infer::{choose_downscale, describe, restore_size, run_network, OutputArgs};
+use super::infer::{choose_downscale, describe, restore_size, run_network, OutputArgs, Reduction};
 use super::pipeline::Stage;
 use super::progress::Progress;
 use crate::eval::downscale::{centre_samples, downscale_ground_truth};
@@ -261,20 +261,21 @@ pub fn run(args: &EvalArgs) -> Result<(), CliError> {
             let pair = read_sample(&l, &r, &g, format, args.mask.as_deref())?;
             let model = args.model.load()?;
             let mut progress = Progress::new(Stage::count(model.iters), args.model.quiet);
-            let k = match args.downscale {
-                Factor::Fixed(k) => k,
+            let reduction = match args.downscale {
+                Factor::Fixed(k) => Reduction::fixed(k),
                 Factor::Auto => {
                     choose_downscale(&model, (&pair.left, &pair.right), &progress, &mut clock, &l)?
                 }
             };
+            let k = reduction.k;
             let size = size_of(&pair.left);
             let pair = match args.keep_size {
                 true => downscale_images(pair, k, &l)?,
                 false => downscale_sample(pair, k, &l)?,
             };
             let views = (&pair.left, &pair.right);
-            let reduced = Some((k, args.downscale));
-            let (pred, used) = run_network(&model, views, reduced, &progress, "", &mut clock)?;
+            let (pred, used) =
+                run_network(&model, views, Some(reduction), &progress, "", &mut clock)?;
             let pred = restore_size(pred, k, size, args.keep_size);
             progress.finish();
             let protocol = Protocol::of(None);

@@ -121,20 +121,44 @@ pub struct InferArgs {
     pub output: OutputArgs,
 }
 
+/// How the pair given to [`run_network`] was reduced (`--downscale`).
+pub struct Reduction {
+    /// The factor K it was reduced by.
+    pub k: usize,
+    /// The `--downscale` that chose K, for the advice of a memory refusal.
+    pub option: Factor,
+    /// The network's answer on the reduced pair, when `--downscale auto`'s coarse run was run
+    /// at K itself ([`choose_downscale`]).
+    pub answer: Option<Tensor<f32>>,
+}
+
+impl Reduction {
+    /// A pair reduced by a fixed `--downscale k`.
+    pub fn fixed(k: usize) -> Self {
+        Reduction {
+            k,
+            option: Factor::Fixed(k),
+            answer: None,
+        }
+    }
+}
+
 /// Runs the network on one pair with a progress bar over its stages; `prefix` goes in front of
 /// each stage label (e.g. the sample's name). The time counts as network time. Returns the
 /// disparity and the enlargement it was run at (with `--upscale auto`, the one chosen).
-/// Each run is first checked against the memory ([`check_memory`]); `downscale` is the
-/// reduction the pair was run at and the `--downscale` that chose it, for the advice of a
-/// refusal (`None`: not an option).
+/// Each run is first checked against the memory ([`check_memory`]); `reduction` says how the pair
+/// was reduced (`None`: not an option), for the advice of a refusal, and may hold the answer at
+/// `U = 1` already, which is then not computed again.
 pub fn run_network(
     model: &Model,
     (left, right): (&Tensor<f32>, &Tensor<f32>),
-    downscale: Option<(usize, Factor)>,
+    reduction: Option<Reduction>,
     progress: &Progress,
     prefix: &str,
     clock: &mut RunClock,
 ) -> Result<(Tensor<f32>, usize), CliError> {
+    let downscale = reduction.as_ref().map(|r| (r.k, r.option));
+    let known = reduction.and_then(|r| r.answer);
     let mut run_at = |u: usize| {
         let advice = |s: usize| smaller_run(model.upscale, u, downscale, s);
         if u == 1 {
@@ -146,18 +170,25 @@ pub fn run_network(
         let answer = run_staged(model, big, progress, prefix, clock);
         Ok::<_, CliError>(shrink_disparity(&answer, u))
     };
-    match model.upscale {
-        Factor::Fixed(u) => Ok((run_at(u)?, u)),
-        Factor::Auto => {
-            let first = run_at(1)?;
-            let u = AUTO_SCALE.enlargement(&first, model.pair_depth());
-            if u == 1 {
-                return Ok((first, 1));
-            }
-            progress.extend(Stage::count(model.iters));
-            Ok((run_at(u)?, u))
-        }
+    if let Factor::Fixed(u @ 2..) = model.upscale {
+        return Ok((run_at(u)?, u));
     }
+    let first = match known {
+        Some(answer) => {
+            progress.skip(Stage::count(model.iters));
+            answer
+        }
+        None => run_at(1)?,
+    };
+    let u = match model.upscale {
+        Factor::Auto => AUTO_SCALE.enlargement(&first, model.pair_depth()),
+        Factor::Fixed(_) => 1,
+    };
+    if u == 1 {
+        return Ok((first, 1));
+    }
+    progress.extend(Stage::count(model.iters));
+    Ok((run_at(u)?, u))
 }
 
 /// How to run a pair `s` times smaller (per side) than the run at enlargement `u` that
@@ -197,20 +228,29 @@ fn run_staged(
 
 /// `--downscale auto`: the reduction [`AUTO_SCALE`] picks for the full-size pair `(left,
 /// right)` from the network's answer at the coarse reduction of [`auto_downscale_bounds`] (one
-/// more run on the progress bar; `path` names the left image in errors).
+/// more run on the progress bar, checked against the memory as every run is; `path` names the
+/// left image in errors). When it picks the
+/// coarse reduction itself, the coarse answer goes with it: it is the network's answer there.
 pub fn choose_downscale(
     model: &Model,
     (left, right): (&Tensor<f32>, &Tensor<f32>),
     progress: &Progress,
     clock: &mut RunClock,
     path: &Path,
-) -> Result<usize, CliError> {
+) -> Result<Reduction, CliError> {
     let (h, w) = size_of(left);
     let (k0, k_max) = auto_downscale_bounds(h, w);
     let (l, r) = downscale_pair((left.clone(), right.clone()), k0, path)?;
+    let advice = |s: usize| smaller_run(model.upscale, 1, Some((k0, Factor::Auto)), s);
+    check_memory(model, (&l, &r), (progress, "coarse: "), &advice)?;
     progress.extend(Stage::count(model.iters));
     let coarse = run_staged(model, (&l, &r), progress, "coarse: ", clock);
-    Ok(AUTO_SCALE.reduction(&coarse, k0, h * w, model.pair_depth(), k_max))
+    let k = AUTO_SCALE.reduction(&coarse, k0, h * w, model.pair_depth(), k_max);
+    Ok(Reduction {
+        k,
+        option: Factor::Auto,
+        answer: (k == k0).then_some(coarse),
+    })
 }
 
 /// `--keep-size`: the answer at `--downscale k` brought back to the pair's `size` and pixels
@@ -262,8 +302,8 @@ pub fn run(args: &InferArgs) -> Result<(), CliError> {
     let pair = read_pair(&args.left, &args.right)?;
     let model = model_args.load()?;
     let mut progress = Progress::new(Stage::count(model.iters), args.model.quiet);
-    let k = match downscale {
-        Factor::Fixed(k) => k,
+    let reduction = match downscale {
+        Factor::Fixed(k) => Reduction::fixed(k),
         Factor::Auto => choose_downscale(
             &model,
             (&pair.0, &pair.1),
@@ -272,9 +312,10 @@ pub fn run(args: &InferArgs) -> Result<(), CliError> {
             &args.left,
         )?,
     };
+    let k = reduction.k;
     let size = size_of(&pair.0);
     let (left, right) = downscale_pair(pair, k, &args.left)?;
-    let reduced = Some((k, downscale));
+    let reduced = Some(reduction);
     let (disp, u) = run_network(&model, (&left, &right), reduced, &progress, "", &mut clock)?;
     let disp = restore_size(disp, k, size, keep_size);
     progress.finish();

@@ -65,6 +65,11 @@ impl Progress {
         self.bar.suspend(|| eprintln!("{line}"));
     }
 
+    /// `steps` steps done at once (a run whose answer was already there).
+    pub fn skip(&self, steps: u64) {
+        self.bar.inc(steps);
+    }
+
     /// One step done.
     pub fn step(&self) {
         self.bar.inc(1);

@@ -165,19 +165,17 @@ fn eval_downscale_takes_the_centre_of_each_ground_truth_block() {
     );
 }
 
-/// `dmio infer`'s default is `--downscale auto --keep-size --upscale auto`: a 640×320 window of
-/// full-size Aloe (its plant, disparities up to about 200 px, beyond the bundled model's 96) is
-/// reduced by the rule, run, and its map comes back at 640×320 in the window's pixels; the
-/// default writes the same bytes as those options spelled out, and as the K and U it reports
-/// given as fixed factors.
-#[test]
-fn infer_s_default_reduces_a_pair_beyond_the_volume_and_keeps_its_size() {
+/// `dmio infer` on a window `(x, y, w, h)` of full-size Aloe, by default, with the options of the
+/// default spelled out, and with the K and U it reports given as fixed factors: all three must
+/// write the same bytes (the fixed factors compute afresh the answer that the default may take
+/// from its coarse run). Returns K and U, and the default's stdout.
+fn default_against_fixed((x, y, w, h): (u32, u32, u32, u32)) -> (usize, usize, String) {
     let dir = tempfile::tempdir().unwrap();
     let p = |n: &str| dir.path().join(n);
     let aloe = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/aloe");
     for (jpg, png) in [("aloeL.jpg", "l.png"), ("aloeR.jpg", "r.png")] {
         let full = image::open(aloe.join(jpg)).unwrap().to_rgb8();
-        image::imageops::crop_imm(&full, 320, 384, 640, 320)
+        image::imageops::crop_imm(&full, x, y, w, h)
             .to_image()
             .save(p(png))
             .unwrap();
@@ -198,15 +196,28 @@ fn infer_s_default_reduces_a_pair_beyond_the_volume_and_keeps_its_size() {
         factor("--downscale auto: ran at K = "),
         factor("--upscale auto: ran at U = "),
     );
-    assert_ne!(k, "1", "a pair beyond the volume was not reduced");
-    assert!(stdout.contains("disparity 640x320"), "{stdout}");
+    assert!(stdout.contains(&format!("disparity {w}x{h}")), "{stdout}");
     let named = ["--downscale", "auto", "--keep-size", "--upscale", "auto"];
     assert_eq!(run(&named, "named.pfm").1, default);
     let fixed = ["--downscale", &k, "--keep-size", "--upscale", &u];
     assert_eq!(run(&fixed, "fixed.pfm").1, default);
     // Without --keep-size, an explicit --downscale keeps the reduced size.
     let (reduced, _) = run(&["--downscale", &k, "--upscale", &u], "reduced.pfm");
-    let k: usize = k.parse().unwrap();
-    let size = format!("disparity {}x{}", 640 / k, 320 / k);
+    let (k, u): (usize, usize) = (k.parse().unwrap(), u.parse().unwrap());
+    let size = format!("disparity {}x{}", w as usize / k, h as usize / k);
     assert!(reduced.contains(&size), "{reduced}");
+    (k, u, stdout)
+}
+
+/// `dmio infer`'s default is `--downscale auto --keep-size --upscale auto`. A 640×320 window of
+/// full-size Aloe (its plant, disparities up to about 200 px, beyond the bundled model's 96) is
+/// reduced by the rule, run, and its map comes back at 640×320 in the window's pixels. A
+/// 224×224 window of its background (disparities of about 45–60 px) fits as it is: the coarse
+/// run is then at the pair's own size, and its answer is the one the enlargement is chosen from.
+#[test]
+fn infer_s_default_reduces_a_pair_beyond_the_volume_and_keeps_its_size() {
+    let (k, _, _) = default_against_fixed((320, 384, 640, 320));
+    assert_ne!(k, 1, "a pair beyond the volume was not reduced");
+    let (k, _, stdout) = default_against_fixed((0, 0, 224, 224));
+    assert_eq!(k, 1, "a pair that fits was reduced: {stdout}");
 }

@@ -74,14 +74,21 @@ fn a_full_size_pair_beyond_the_limit_is_refused_with_the_reduction_that_fits() {
     }
     // infer's default reduces the pair to half size (0.7 GiB, README); below that, the advice
     // is the next reduction, and no longer the auto that chose this one.
+    // Its coarse run, at 1/5 of the size, is checked too and fits: a `memory:` line first.
     let o = dmio(&[&["infer"], &pair[..], &["--max-memory", "0.5"]].concat());
     let err = stderr(&o);
     assert_eq!(o.status.code(), Some(2), "{err}");
+    let lines: Vec<&str> = err.lines().collect();
+    assert_eq!(lines.len(), 2, "{err}");
     assert!(
-        err.starts_with("error: the network on this 641×555 pair"),
+        lines[0].starts_with("memory: the network on this 256×222 pair"),
         "{err}"
     );
-    assert!(err.ends_with("(--downscale 4)\n"), "{err}");
+    assert!(
+        lines[1].starts_with("error: the network on this 641×555 pair"),
+        "{err}"
+    );
+    assert!(lines[1].ends_with("(--downscale 4)"), "{err}");
     assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0);
 }
 
