@@ -18,13 +18,15 @@
 
 #[path = "common/model.rs"]
 mod model;
+#[path = "common/small_photos.rs"]
+mod small_photos;
 
 use dmio::data::{Batch, Photos, SceneGenerator, SceneParams};
 use dmio::dmio::rescale::{quantile, AutoScale, MAX_UPSCALE};
-use dmio::eval::downscale::{box_downscale, downscale_ground_truth};
 use dmio::tensor::Tensor;
 use dmio::train::validation::VALIDATION_SEED;
 use model::model_from_args;
+use small_photos::{bad2, generator, reduced};
 use std::error::Error;
 
 /// Scenes per disparity range.
@@ -42,20 +44,6 @@ struct Scene {
     quantiles: Vec<f64>,
     bad: [usize; MAX_UPSCALE],
     valid: usize,
-}
-
-/// Bad-2 pixels and valid pixels of a prediction against the pair's ground truth.
-fn bad2(pred: &Tensor<f32>, pair: &Batch) -> (usize, usize) {
-    let pixels = pred
-        .data()
-        .iter()
-        .zip(pair.disparity.data())
-        .zip(pair.valid.data());
-    pixels
-        .filter(|&((_, &g), &v)| v > 0.5 && g.is_finite())
-        .fold((0, 0), |(bad, n), ((&p, &g), _)| {
-            (bad + usize::from((p - g).abs() > 2.0), n + 1)
-        })
 }
 
 /// The measurements of one pair.
@@ -77,18 +65,6 @@ fn measure(net: &dmio::dmio::model::Dmio<f32>, pair: &Batch) -> Scene {
         quantiles,
         bad,
         valid,
-    }
-}
-
-/// `[B, C, H, W]` scene reduced twice, as a photograph is.
-fn reduced(pair: Batch) -> Batch {
-    let (disparity, valid) = downscale_ground_truth(&pair.disparity, &pair.valid, 2);
-    Batch {
-        left: box_downscale(&pair.left, 2),
-        right: box_downscale(&pair.right, 2),
-        disparity,
-        valid,
-        filled: None,
     }
 }
 
@@ -115,13 +91,7 @@ fn main() -> Result<(), Box<dyn Error>> {
     let max_disp = net.config.max_disp;
     let mut small = Vec::new();
     for &d in &RANGES {
-        let params = SceneParams {
-            height: 256,
-            width: 512,
-            disparity: (1.0, d),
-            ..SceneParams::default()
-        };
-        let generator = SceneGenerator::new(params, Photos::bundled()?)?;
+        let generator = generator(d)?;
         for i in 0..SCENES {
             small.push(measure(
                 &net,

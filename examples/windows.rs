@@ -20,15 +20,17 @@
 
 #[path = "common/model.rs"]
 mod model;
+#[path = "common/small_photos.rs"]
+mod small_photos;
 
 use dmio::cli::common::AUTO_SCALE;
-use dmio::data::{Batch, Photos, SceneGenerator, SceneParams};
+use dmio::data::Batch;
 use dmio::dmio::model::Dmio;
 use dmio::dmio::rescale::{resize_map, shrink_disparity, MAX_UPSCALE};
-use dmio::eval::downscale::{box_downscale, downscale_ground_truth};
 use dmio::tensor::Tensor;
 use dmio::train::validation::{aloe_set, VALIDATION_SEED};
 use model::model_from_args;
+use small_photos::{bad2, generator, reduced};
 use std::error::Error;
 use std::path::Path;
 
@@ -48,20 +50,6 @@ fn shifted_right(view: &Tensor<f32>, s: usize) -> Tensor<f32> {
         let x = i % w;
         view.data()[i - x + x.saturating_sub(s)]
     })
-}
-
-/// Bad-2 pixels and valid pixels of a prediction against the pair's ground truth.
-fn bad2(pred: &Tensor<f32>, pair: &Batch) -> (usize, usize) {
-    let pixels = pred
-        .data()
-        .iter()
-        .zip(pair.disparity.data())
-        .zip(pair.valid.data());
-    pixels
-        .filter(|&((_, &g), &v)| v > 0.5 && g.is_finite())
-        .fold((0, 0), |(bad, n), ((&p, &g), _)| {
-            (bad + usize::from((p - g).abs() > 2.0), n + 1)
-        })
 }
 
 /// The fused answer at enlargement `u` with windows `step` pixels apart, chosen by `guide` (an
@@ -95,18 +83,6 @@ fn windowed(
         start += step;
     }
     shrink_disparity(&Tensor::new(big_guide.shape(), fused), u)
-}
-
-/// `[B, C, H, W]` scene reduced twice, as a photograph is.
-fn reduced(pair: Batch) -> Batch {
-    let (disparity, valid) = downscale_ground_truth(&pair.disparity, &pair.valid, 2);
-    Batch {
-        left: box_downscale(&pair.left, 2),
-        right: box_downscale(&pair.right, 2),
-        disparity,
-        valid,
-        filled: None,
-    }
 }
 
 /// Bad-2 counts of the auto answer and of the fused answers at `U + 1`, one per step, and the
@@ -155,13 +131,7 @@ fn main() -> Result<(), Box<dyn Error>> {
     // Pooled (bad, valid) for: auto, then each step at U + 1.
     let mut pooled = vec![(0usize, 0usize); 1 + STEPS.len()];
     for &d in &RANGES {
-        let params = SceneParams {
-            height: 256,
-            width: 512,
-            disparity: (1.0, d),
-            ..SceneParams::default()
-        };
-        let generator = SceneGenerator::new(params, Photos::bundled()?)?;
+        let generator = generator(d)?;
         for i in 0..SCENES {
             let pair = reduced(generator.batch(VALIDATION_SEED, i, 1));
             let (u, counts) = measure(&net, &pair);
