@@ -7,6 +7,7 @@ pub mod config;
 mod config_json;
 pub mod context;
 pub mod cost_volume;
+pub mod ensemble;
 pub mod feature;
 pub mod geometry;
 pub mod inference;

@@ -40,3 +40,31 @@ fn broadcasting_and_pointwise_ops_are_bit_identical_across_thread_counts() {
         x[0].smish().permute(&[2, 0, 1])
     });
 }
+
+/// `Dmio::infer_ensembled` (eight members at `U = 2`, the median over them) gives the same bits
+/// with 1 and 2 threads, and again on a second run.
+#[test]
+fn ensembled_inference_is_bit_identical_across_thread_counts() {
+    use dmio::dmio::config::Config;
+    use dmio::dmio::model::Dmio;
+    use dmio::layers::Module;
+    use dmio::tensor::random::{rng, uniform};
+    let mut r = rng(31);
+    let (left, right) = (
+        uniform(&[1, 3, 32, 48], 0.0, 255.0, &mut r),
+        uniform(&[1, 3, 32, 48], 0.0, 255.0, &mut r),
+    );
+    let run = || {
+        let net = Dmio::<f32>::new(Config::tiny(), 6);
+        net.set_training(false);
+        let answer = net.infer_ensembled(&left, &right, 1, 2, 8);
+        answer
+            .data()
+            .iter()
+            .map(|v| v.to_bits())
+            .collect::<Vec<u32>>()
+    };
+    let one = common::with_threads(1, run);
+    assert_eq!(common::with_threads(2, run), one, "1 and 2 threads differ");
+    assert_eq!(common::with_threads(2, run), one, "two runs differ");
+}
