@@ -4,6 +4,9 @@
 use super::memory::check_max_memory;
 use crate::dmio::bundled::bundled_file;
 use crate::dmio::config::Config;
+#[cfg(doc)]
+use crate::dmio::ensemble::ensembled;
+use crate::dmio::ensemble::SIZES as ENSEMBLE_SIZES;
 use crate::dmio::model::Dmio;
 use crate::dmio::refinement::MAX_PASSES;
 use crate::dmio::rescale::{coarse_factor, AutoScale, MAX_UPSCALE};
@@ -112,6 +115,12 @@ pub struct ModelArgs {
     /// 1 to 16 (default: the config's). Needs a network with a refinement.
     #[arg(long, value_name = "P")]
     pub refinement_passes: Option<usize>,
+    /// Run the network N times, on the pair as given, flipped upside down and shifted by one
+    /// pixel (both views alike, so the disparities stay), and answer the per-pixel median:
+    /// 1, 2, 4 or 8 runs (default 1). Each run costs what the first does; 4 lowered bad-2 on
+    /// procedural scenes and on Aloe (`examples/ensemble.rs`). Not the paper's.
+    #[arg(long, value_name = "N", default_value_t = 1)]
+    pub ensemble: usize,
     /// Refuse a pair whose run would take more than this many GiB (the whole process at the
     /// network's peak), estimated from a first run on its top 64 rows; checked for any pair
     /// with more rows. Without it, pairs of more than 2²⁰ pixels are checked against what the
@@ -133,6 +142,8 @@ pub struct Model {
     pub upscale: Factor,
     /// The most GiB a run may take (`--max-memory`; see [`super::memory::check_memory`]).
     pub max_memory: Option<f64>,
+    /// Runs whose answers' median is the answer (`--ensemble`; see [`ensembled`]).
+    pub ensemble: usize,
 }
 
 /// `--upscale` or `--downscale`: a fixed factor, or the rule of [`AUTO_SCALE`].
@@ -268,7 +279,7 @@ impl ModelArgs {
     }
 
     /// Checks the options that need no file: `--iters` range, `--max-disp`, `--upscale`,
-    /// `--refinement-passes`, the preset name.
+    /// `--ensemble`, `--refinement-passes`, the preset name.
     /// Run before anything is read, so a bad option fails at once.
     pub fn check(&self) -> Result<(), CliError> {
         if let Some(n) = self.iters {
@@ -295,6 +306,12 @@ impl ModelArgs {
                 return Err(CliError::input(format!("--max-disp {m}: {what}")));
             }
             _ => {}
+        }
+        if !ENSEMBLE_SIZES.contains(&self.ensemble) {
+            return Err(CliError::input(format!(
+                "--ensemble {}: must be 1, 2, 4 or 8",
+                self.ensemble
+            )));
         }
         if let Some(p) = self.refinement_passes {
             if !(1..=MAX_PASSES).contains(&p) {
@@ -394,6 +411,7 @@ impl ModelArgs {
             iters,
             upscale: self.upscale(),
             max_memory: self.max_memory,
+            ensemble: self.ensemble,
         })
     }
 }

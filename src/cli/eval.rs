@@ -300,6 +300,7 @@ pub fn run(args: &EvalArgs) -> Result<(), CliError> {
                 "keep_size": args.keep_size,
                 "upscale": factor_json(model.upscale),
                 "upscale_used": used,
+                "ensemble": model.ensemble,
                 "seconds": clock.total(),
             });
             report(

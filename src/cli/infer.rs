@@ -8,6 +8,7 @@ use super::common::{
 use super::memory::check_memory;
 use super::pipeline::{infer_staged, Stage};
 use super::progress::Progress;
+use crate::dmio::ensemble::ensembled;
 use crate::dmio::rescale::{enlarge_disparity, resize_map, shrink_disparity};
 use crate::io::colormap::write_color_png;
 use crate::io::{write_kitti_png, write_pfm, IoError};
@@ -159,36 +160,59 @@ pub fn run_network(
 ) -> Result<(Tensor<f32>, usize), CliError> {
     let downscale = reduction.as_ref().map(|r| (r.k, r.option));
     let known = reduction.and_then(|r| r.answer);
-    let mut run_at = |u: usize| {
+    let mut checked = None;
+    // One run at enlargement `u` on views of the pair's size (the pair, or an ensemble member's
+    // views of it); the memory is checked once per enlargement.
+    let mut run_at = |u: usize, (left, right): (&Tensor<f32>, &Tensor<f32>)| {
         let advice = |s: usize| smaller_run(model.upscale, u, downscale, s);
-        if u == 1 {
-            check_memory(model, (left, right), (progress, prefix), &advice)?;
-            return Ok(run_staged(model, (left, right), progress, prefix, clock));
+        let enlarged;
+        let views = match u {
+            1 => (left, right),
+            _ => {
+                enlarged = (resize_map(left, u as f64), resize_map(right, u as f64));
+                (&enlarged.0, &enlarged.1)
+            }
+        };
+        if checked != Some(u) {
+            check_memory(model, views, (progress, prefix), &advice)?;
+            checked = Some(u);
         }
-        let big = (&resize_map(left, u as f64), &resize_map(right, u as f64));
-        check_memory(model, big, (progress, prefix), &advice)?;
-        let answer = run_staged(model, big, progress, prefix, clock);
-        Ok::<_, CliError>(shrink_disparity(&answer, u))
+        let answer = run_staged(model, views, progress, prefix, clock);
+        Ok::<_, CliError>(match u {
+            1 => answer,
+            _ => shrink_disparity(&answer, u),
+        })
     };
-    if let Factor::Fixed(u @ 2..) = model.upscale {
-        return Ok((run_at(u)?, u));
-    }
-    let first = match known {
-        Some(answer) => {
-            progress.skip(Stage::count(model.iters));
-            answer
+    let runs = Stage::count(model.iters);
+    let (mut first, u) = match model.upscale {
+        Factor::Fixed(u @ 2..) => (None, u),
+        upscale => {
+            let first = match known {
+                Some(answer) => {
+                    progress.skip(runs);
+                    answer
+                }
+                None => run_at(1, (left, right))?,
+            };
+            match upscale {
+                Factor::Auto => match AUTO_SCALE.enlargement(&first, model.pair_depth()) {
+                    1 => (Some(first), 1),
+                    u => {
+                        progress.extend(runs);
+                        (None, u)
+                    }
+                },
+                Factor::Fixed(_) => (Some(first), 1),
+            }
         }
-        None => run_at(1)?,
     };
-    let u = match model.upscale {
-        Factor::Auto => AUTO_SCALE.enlargement(&first, model.pair_depth()),
-        Factor::Fixed(_) => 1,
+    progress.extend(runs * (model.ensemble as u64 - 1));
+    // The first member is the pair as given: its answer at U = 1 may be known already.
+    let member = |l: &Tensor<f32>, r: &Tensor<f32>| match first.take() {
+        Some(answer) => Ok(answer),
+        None => run_at(u, (l, r)),
     };
-    if u == 1 {
-        return Ok((first, 1));
-    }
-    progress.extend(Stage::count(model.iters));
-    Ok((run_at(u)?, u))
+    Ok((ensembled(model.ensemble, (left, right), member)?, u))
 }
 
 /// How to run a pair `s` times smaller (per side) than the run at enlargement `u` that

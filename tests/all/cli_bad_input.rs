@@ -511,6 +511,27 @@ fn bad_refinement_passes() {
 }
 
 #[test]
+fn bad_ensemble_sizes() {
+    let c = Case::new();
+    for n in ["0", "3", "16"] {
+        c.fails(
+            &infer("@l.png", "@r.png", &["--ensemble", n]),
+            &[&format!("--ensemble {n}: must be 1, 2, 4 or 8")],
+        );
+        c.fails(
+            &eval("@gt.pfm", &["--ensemble", n]),
+            &[&format!("--ensemble {n}: must be 1, 2, 4 or 8")],
+        );
+    }
+    let (code, _, stderr) = c.run(&infer("@l.png", "@r.png", &["--ensemble", "four"]));
+    assert_eq!(code, Some(2), "{stderr}");
+    assert!(
+        stderr.contains("invalid value 'four' for '--ensemble <N>'"),
+        "{stderr}"
+    );
+}
+
+#[test]
 fn bad_memory_limits() {
     let c = Case::new();
     for bad in ["0", "-1", "nan", "inf"] {

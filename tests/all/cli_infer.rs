@@ -217,6 +217,89 @@ fn upscale_runs_the_network_on_the_doubled_pair_and_halves_its_answer() {
     );
 }
 
+/// `[1, C, H, W]` as the test's own reading of `--ensemble`'s members shows it: flipped upside
+/// down (`flip`), then moved `down` rows and `right` columns, the first row and column repeated.
+fn member_view(t: &Tensor<f32>, flip: bool, down: usize, right: usize) -> Tensor<f32> {
+    let [_, c, h, w] = t.shape().try_into().unwrap();
+    let flipped = Tensor::from_fn(&[1, c, h, w], |i| {
+        let (ch, y, x) = (i / (h * w), (i / w) % h, i % w);
+        t.data()[(ch * h + (h - 1 - y)) * w + x]
+    });
+    let source = if flip { &flipped } else { t };
+    Tensor::from_fn(&[1, c, h, w], |i| {
+        let (ch, y, x) = (i / (h * w), (i / w) % h, i % w);
+        let (y, x) = (y.max(down) - down, x.max(right) - right);
+        source.data()[(ch * h + y) * w + x]
+    })
+}
+
+/// `--ensemble 4` answers the per-pixel median of the network's answers on the pair, the pair
+/// flipped upside down, and each of those moved one column right, each answer moved back and
+/// flipped back; the last column, which the moved members do not see, takes the mean of the
+/// other two. Computed here from `Dmio::infer` on views the test builds itself.
+#[test]
+fn ensemble_is_the_median_of_the_flipped_and_shifted_runs() {
+    let (dir, l, r) = pair_on_disk(32, 64, 23);
+    let p = |n: &str| dir.path().join(n);
+    let net = Dmio::<f32>::new(Config::tiny(), 5);
+    net.save(p("w.safetensors")).unwrap();
+    net.set_training(false);
+    let (h, w) = (32, 64);
+    let answers: Vec<Vec<f32>> = [(false, 0), (true, 0), (false, 1), (true, 1)]
+        .iter()
+        .map(|&(flip, right)| {
+            let view = |t: &Tensor<f32>| member_view(t, flip, 0, right);
+            let a = net.infer(&view(&l), &view(&r), 2);
+            // Pixel (y, x) of the pair is pixel (y, x + right) of the view, flipped back.
+            (0..h * w)
+                .map(|i| {
+                    let (y, x) = (i / w, i % w);
+                    let y = if flip { h - 1 - y } else { y };
+                    match x + right < w {
+                        true => a.data()[y * w + x + right],
+                        false => f32::NAN,
+                    }
+                })
+                .collect()
+        })
+        .collect();
+    let want: Vec<f32> = (0..h * w)
+        .map(|i| {
+            let mut v: Vec<f32> = answers
+                .iter()
+                .map(|a| a[i])
+                .filter(|v| !v.is_nan())
+                .collect();
+            v.sort_by(f32::total_cmp);
+            match v.len() {
+                4 => (v[1] + v[2]) * 0.5,
+                2 => (v[0] + v[1]) * 0.5,
+                n => panic!("{n} answers at pixel {i}"),
+            }
+        })
+        .collect();
+    let run = |n: &str, out: &str| {
+        let d = p(out).to_string_lossy().into_owned();
+        let fixed = ["--downscale", "1", "--upscale", "1"];
+        infer_in(
+            dir.path(),
+            &[&fixed[..], &["--iters", "2", "--ensemble", n, "--out", &d]].concat(),
+        );
+        read_pfm(&p(out))
+    };
+    let got = run("4", "e4.pfm");
+    assert_eq!(got.shape(), &[1, 1, 32, 64]);
+    assert_eq!(bits(&got), bits(&Tensor::new(&[1, 1, h, w], want)));
+    // One member is the network alone: bit for bit `Dmio::infer`, and not the ensemble's answer.
+    let alone = run("1", "e1.pfm");
+    assert_eq!(bits(&alone), bits(&net.infer(&l, &r, 2)));
+    let apart = largest_difference(&alone, &got);
+    assert!(
+        apart > 1e-3,
+        "the ensemble changed the answer by only {apart} px"
+    );
+}
+
 /// `--refinement-passes P` runs the network as its config with `refinement_passes = P` runs
 /// it, bit for bit: the binary's answer for a checkpoint that says one pass, with the option,
 /// equals `Dmio::infer` of the config that says two, and not that of one pass.
@@ -481,6 +564,14 @@ fn upscale_auto_enlarges_by_the_rule_s_factor() {
     let (stdout, default) = run(&[], "default.pfm");
     assert!(stdout.contains(&format!("ran at U = {u}")), "{stdout}");
     assert_eq!(bits(&default), bits(&auto));
+    // An ensemble runs each member at the U that auto picked from the pair as given.
+    let two = ["--ensemble", "2"];
+    let (stdout, auto_two) = run(&[&["--upscale", "auto"], &two[..]].concat(), "auto2.pfm");
+    assert!(stdout.contains(&format!("ran at U = {u}")), "{stdout}");
+    let fixed = ["--upscale", &u.to_string(), "--max-disp", &max_disp];
+    let (_, fixed_two) = run(&[&fixed[..], &two[..]].concat(), "fixed2.pfm");
+    assert_eq!(bits(&auto_two), bits(&fixed_two));
+    assert_ne!(bits(&auto_two), bits(&auto));
 }
 
 /// Where the first answer leaves no room (an untrained network's disparities spread over the
@@ -500,4 +591,27 @@ fn upscale_auto_keeps_the_first_answer_when_nothing_fits() {
     );
     assert!(stdout.contains("--upscale auto: ran at U = 1"), "{stdout}");
     assert_eq!(bits(&read_pfm(Path::new(&d))), bits(&want));
+    // With `--ensemble 2` the first answer is the first member, and the second is the answer on
+    // the pair flipped upside down, flipped back: their mean.
+    let flipped = |t: &Tensor<f32>| member_view(t, true, 0, 0);
+    let other = flipped(&net.infer(&flipped(&l), &flipped(&r), 2));
+    let mean = Tensor::from_fn(want.shape(), |i| {
+        let (a, b) = (want.data()[i], other.data()[i]);
+        (a.min(b) + a.max(b)) * 0.5
+    });
+    let stdout = infer_in(
+        dir.path(),
+        &[
+            "--iters",
+            "2",
+            "--upscale",
+            "auto",
+            "--ensemble",
+            "2",
+            "--out",
+            &d,
+        ],
+    );
+    assert!(stdout.contains("--upscale auto: ran at U = 1"), "{stdout}");
+    assert_eq!(bits(&read_pfm(Path::new(&d))), bits(&mean));
 }
