@@ -18,21 +18,23 @@
 //! cargo run --release --example windows -- weights/dmio-tiny.safetensors
 //! ```
 
+#[path = "common/aloe_quarter.rs"]
+mod aloe_quarter;
 #[path = "common/model.rs"]
 mod model;
 #[path = "common/small_photos.rs"]
 mod small_photos;
 
+use aloe_quarter::aloe_quarter;
 use dmio::cli::common::AUTO_SCALE;
 use dmio::data::Batch;
 use dmio::dmio::model::Dmio;
 use dmio::dmio::rescale::{resize_map, shrink_disparity, MAX_UPSCALE};
 use dmio::tensor::Tensor;
-use dmio::train::validation::{aloe_set, VALIDATION_SEED};
+use dmio::train::validation::VALIDATION_SEED;
 use model::model_from_args;
 use small_photos::{bad2, generator, reduced};
 use std::error::Error;
-use std::path::Path;
 
 /// Scenes per disparity range.
 const SCENES: u64 = 4;
@@ -115,14 +117,7 @@ fn percentages(counts: &[(usize, usize)]) -> String {
 
 fn main() -> Result<(), Box<dyn Error>> {
     let net = model_from_args("windows")?;
-    let aloe = aloe_set(Path::new("assets/aloe"), 4)?.pairs.remove(0);
-    let aloe = Batch {
-        left: aloe.left,
-        right: aloe.right,
-        disparity: aloe.disparity,
-        valid: aloe.valid,
-        filled: None,
-    };
+    let aloe = aloe_quarter()?;
     let (u, counts) = measure(&net, &aloe);
     println!(
         "Aloe, quarter size: U = {u}, bad-2 auto / steps {STEPS:?}: {}",
