@@ -26,15 +26,13 @@ use dmio::dmio::rescale::{quantile, AutoScale, MAX_UPSCALE};
 use dmio::tensor::Tensor;
 use dmio::train::validation::VALIDATION_SEED;
 use model::model_from_args;
-use small_photos::{bad2, generator, reduced};
+use small_photos::{bad2, generator, reduced, RANGES};
 use std::error::Error;
 
 /// Scenes per disparity range.
 const SCENES: u64 = 8;
 /// Update iterations at inference.
 const ITERS: usize = 8;
-/// The largest disparities `D` of the small photographs before their reduction.
-const RANGES: [f64; 6] = [60.0, 80.0, 100.0, 120.0, 140.0, 160.0];
 /// The quantiles and fills of the rules compared.
 const QUANTILES: [f64; 4] = [0.95, 0.98, 0.99, 1.0];
 const FILLS: [f64; 5] = [0.6, 0.7, 0.8, 0.9, 1.0];

@@ -10,12 +10,15 @@
 
 #[path = "common/aloe_quarter.rs"]
 mod aloe_quarter;
+#[path = "common/counts.rs"]
+mod counts;
 #[path = "common/model.rs"]
 mod model;
 #[path = "common/small_photos.rs"]
 mod small_photos;
 
 use aloe_quarter::aloe_quarter;
+use counts::{add, percentages};
 use dmio::cli::common::AUTO_SCALE;
 use dmio::data::{Batch, Photos, SceneGenerator, SceneParams};
 use dmio::dmio::ensemble::{median, MEMBERS, SIZES};
@@ -23,12 +26,11 @@ use dmio::dmio::model::Dmio;
 use dmio::tensor::Tensor;
 use dmio::train::validation::VALIDATION_SEED;
 use model::model_from_args;
-use small_photos::{bad2, generator, reduced};
+use small_photos::{bad2, generator, reduced, RANGES};
 use std::error::Error;
 
 const SCENES: u64 = 8;
 const ITERS: usize = 8;
-const RANGES: [f64; 6] = [60.0, 80.0, 100.0, 120.0, 140.0, 160.0];
 
 /// The bad-2 counts of each member alone and of the ensembles of each size in [`SIZES`], at the
 /// enlargement `--upscale auto` picks.
@@ -52,28 +54,14 @@ fn measure(net: &Dmio<f32>, pair: &Batch) -> Counts {
     (u, alone, fused)
 }
 
-fn pct(counts: &[(usize, usize)]) -> String {
-    let shown: Vec<String> = counts
-        .iter()
-        .map(|(b, n)| format!("{:.2}", 100.0 * *b as f64 / (*n).max(1) as f64))
-        .collect();
-    shown.join(" ")
-}
-
-fn add(pool: &mut [(usize, usize)], counts: &[(usize, usize)]) {
-    for (p, (b, n)) in pool.iter_mut().zip(counts) {
-        *p = (p.0 + b, p.1 + n);
-    }
-}
-
 fn main() -> Result<(), Box<dyn Error>> {
     let net = model_from_args("ensemble")?;
     let aloe = aloe_quarter()?;
     let (u, single, fused) = measure(&net, &aloe);
     println!(
         "Aloe quarter U={u}: members {} | median of 1/2/4/8: {}",
-        pct(&single),
-        pct(&fused)
+        percentages(&single, " "),
+        percentages(&fused, " ")
     );
     let mut sets: Vec<(String, Vec<Batch>)> = Vec::new();
     let mut small = Vec::new();
@@ -97,16 +85,16 @@ fn main() -> Result<(), Box<dyn Error>> {
             let (u, single, fused) = measure(&net, pair);
             println!(
                 "{name} {i} U={u}: members {} | median {}",
-                pct(&single),
-                pct(&fused)
+                percentages(&single, " "),
+                percentages(&fused, " ")
             );
             add(&mut ps, &single);
             add(&mut pf, &fused);
         }
         println!(
             "{name} pooled: members {} | median of 1/2/4/8: {}",
-            pct(&ps),
-            pct(&pf)
+            percentages(&ps, " "),
+            percentages(&pf, " ")
         );
     }
     Ok(())

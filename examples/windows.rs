@@ -20,12 +20,15 @@
 
 #[path = "common/aloe_quarter.rs"]
 mod aloe_quarter;
+#[path = "common/counts.rs"]
+mod counts;
 #[path = "common/model.rs"]
 mod model;
 #[path = "common/small_photos.rs"]
 mod small_photos;
 
 use aloe_quarter::aloe_quarter;
+use counts::{add, percentages};
 use dmio::cli::common::AUTO_SCALE;
 use dmio::data::Batch;
 use dmio::dmio::model::Dmio;
@@ -33,15 +36,13 @@ use dmio::dmio::rescale::{resize_map, shrink_disparity, MAX_UPSCALE};
 use dmio::tensor::Tensor;
 use dmio::train::validation::VALIDATION_SEED;
 use model::model_from_args;
-use small_photos::{bad2, generator, reduced};
+use small_photos::{bad2, generator, reduced, RANGES};
 use std::error::Error;
 
 /// Scenes per disparity range.
 const SCENES: u64 = 4;
 /// Update iterations at inference.
 const ITERS: usize = 8;
-/// The largest disparities `D` of the small photographs before their reduction.
-const RANGES: [f64; 6] = [60.0, 80.0, 100.0, 120.0, 140.0, 160.0];
 /// The window steps compared, as shares of the depth `M`.
 const STEPS: [f64; 3] = [0.33, 0.42, 0.5];
 
@@ -106,22 +107,13 @@ fn measure(net: &Dmio<f32>, pair: &Batch) -> (usize, Vec<(usize, usize)>) {
     (u, counts)
 }
 
-/// Bad-2 percentages of [`measure`]'s counts, ` / `-separated.
-fn percentages(counts: &[(usize, usize)]) -> String {
-    let shown: Vec<String> = counts
-        .iter()
-        .map(|(b, n)| format!("{:.2}", 100.0 * *b as f64 / (*n).max(1) as f64))
-        .collect();
-    shown.join(" / ")
-}
-
 fn main() -> Result<(), Box<dyn Error>> {
     let net = model_from_args("windows")?;
     let aloe = aloe_quarter()?;
     let (u, counts) = measure(&net, &aloe);
     println!(
         "Aloe, quarter size: U = {u}, bad-2 auto / steps {STEPS:?}: {}",
-        percentages(&counts)
+        percentages(&counts, " / ")
     );
     // Pooled (bad, valid) for: auto, then each step at U + 1.
     let mut pooled = vec![(0usize, 0usize); 1 + STEPS.len()];
@@ -130,15 +122,16 @@ fn main() -> Result<(), Box<dyn Error>> {
         for i in 0..SCENES {
             let pair = reduced(generator.batch(VALIDATION_SEED, i, 1));
             let (u, counts) = measure(&net, &pair);
-            println!("D = {d}, scene {i}: U = {u}: {}", percentages(&counts));
-            for (p, (b, n)) in pooled.iter_mut().zip(counts) {
-                *p = (p.0 + b, p.1 + n);
-            }
+            println!(
+                "D = {d}, scene {i}: U = {u}: {}",
+                percentages(&counts, " / ")
+            );
+            add(&mut pooled, &counts);
         }
     }
     println!(
         "small photographs, pooled bad-2 (%), auto / windows at U + 1, steps {STEPS:?}: {}",
-        percentages(&pooled)
+        percentages(&pooled, " / ")
     );
     Ok(())
 }

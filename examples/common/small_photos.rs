@@ -6,6 +6,10 @@ use dmio::eval::downscale::{box_downscale, downscale_ground_truth};
 use dmio::tensor::Tensor;
 use std::error::Error;
 
+/// The largest disparities `D` of the small photographs before their reduction, one set of
+/// scenes per value.
+pub const RANGES: [f64; 6] = [60.0, 80.0, 100.0, 120.0, 140.0, 160.0];
+
 /// The generator of the small photographs with disparities up to `d` before their reduction:
 /// default-layout scenes rendered at 256×512 (reduce them with [`reduced`]).
 pub fn generator(d: f64) -> Result<SceneGenerator, Box<dyn Error>> {

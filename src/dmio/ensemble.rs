@@ -9,7 +9,6 @@
 //! keeps where they agree (`examples/ensemble.rs`: bad-2 of procedural small photographs and of
 //! quarter-size Aloe, for 1, 2, 4 and 8 members).
 
-use super::model::Dmio;
 use crate::tensor::{lit, Float, Tensor};
 
 /// One member of the ensemble: the pair flipped upside down or not, then its content shifted
@@ -115,24 +114,6 @@ pub fn ensembled<T: Float, E>(
         answers.push(m.restore(&run(&m.view(left), &m.view(right))?));
     }
     Ok(median(&answers))
-}
-
-impl Dmio<f32> {
-    /// [`Dmio::infer_upscaled`] of each of the first `n` [`MEMBERS`], combined by [`ensembled`].
-    pub fn infer_ensembled(
-        &self,
-        left: &Tensor<f32>,
-        right: &Tensor<f32>,
-        iters: usize,
-        u: usize,
-        n: usize,
-    ) -> Tensor<f32> {
-        let run = |l: &Tensor<f32>, r: &Tensor<f32>| {
-            Ok::<_, std::convert::Infallible>(self.infer_upscaled(l, r, iters, u))
-        };
-        let Ok(answer) = ensembled(n, (left, right), run);
-        answer
-    }
 }
 
 #[cfg(test)]

@@ -119,6 +119,14 @@ fn pair_on_disk(h: usize, w: usize, seed: u64) -> (tempfile::TempDir, Tensor<f32
     (dir, l, r)
 }
 
+/// A `tiny` network drawn from `seed`, saved as the folder's `w.safetensors`, in evaluation mode.
+fn saved_network(dir: &Path, seed: u64) -> Dmio<f32> {
+    let net = Dmio::<f32>::new(Config::tiny(), seed);
+    net.save(dir.join("w.safetensors")).unwrap();
+    net.set_training(false);
+    net
+}
+
 /// `dmio infer` on the folder's `l.png`, `r.png` with its `w.safetensors`, quiet, and `extra`.
 fn infer_in(dir: &Path, extra: &[&str]) -> String {
     let file = |n: &str| dir.join(n).to_string_lossy().into_owned();
@@ -241,9 +249,7 @@ fn member_view(t: &Tensor<f32>, flip: bool, down: usize, right: usize) -> Tensor
 fn ensemble_is_the_median_of_the_flipped_and_shifted_runs() {
     let (dir, l, r) = pair_on_disk(32, 64, 23);
     let p = |n: &str| dir.path().join(n);
-    let net = Dmio::<f32>::new(Config::tiny(), 5);
-    net.save(p("w.safetensors")).unwrap();
-    net.set_training(false);
+    let net = saved_network(dir.path(), 5);
     let (h, w) = (32, 64);
     let answers: Vec<Vec<f32>> = [(false, 0), (true, 0), (false, 1), (true, 1)]
         .iter()
@@ -344,9 +350,7 @@ fn refinement_passes_override_the_config() {
 fn binary_writes_the_prediction_in_every_format() {
     let (dir, l, r) = pair_on_disk(64, 96, 21);
     let p = |n: &str| dir.path().join(n);
-    let net = Dmio::<f32>::new(Config::tiny(), 4);
-    net.save(p("w.safetensors")).unwrap();
-    net.set_training(false);
+    let net = saved_network(dir.path(), 4);
     let want = net.infer(&l, &r, 2);
 
     let stdout = ok(&dmio(&[
@@ -579,9 +583,7 @@ fn upscale_auto_enlarges_by_the_rule_s_factor() {
 #[test]
 fn upscale_auto_keeps_the_first_answer_when_nothing_fits() {
     let (dir, l, r) = pair_on_disk(64, 96, 25);
-    let net = Dmio::<f32>::new(Config::tiny(), 4);
-    net.save(dir.path().join("w.safetensors")).unwrap();
-    net.set_training(false);
+    let net = saved_network(dir.path(), 4);
     let want = net.infer(&l, &r, 2);
     assert_eq!(documented_auto_factor(&want, 96.0), 1);
     let d = dir.path().join("d.pfm").to_string_lossy().into_owned();

@@ -41,14 +41,16 @@ fn broadcasting_and_pointwise_ops_are_bit_identical_across_thread_counts() {
     });
 }
 
-/// `Dmio::infer_ensembled` (eight members at `U = 2`, the median over them) gives the same bits
-/// with 1 and 2 threads, and again on a second run.
+/// An ensemble (`ensembled`: eight members of `Dmio::infer_upscaled` at `U = 2`, the median over
+/// them) gives the same bits with 1 and 2 threads, and again on a second run.
 #[test]
 fn ensembled_inference_is_bit_identical_across_thread_counts() {
     use dmio::dmio::config::Config;
+    use dmio::dmio::ensemble::ensembled;
     use dmio::dmio::model::Dmio;
     use dmio::layers::Module;
     use dmio::tensor::random::{rng, uniform};
+    use dmio::tensor::Tensor;
     let mut r = rng(31);
     let (left, right) = (
         uniform(&[1, 3, 32, 48], 0.0, 255.0, &mut r),
@@ -57,7 +59,8 @@ fn ensembled_inference_is_bit_identical_across_thread_counts() {
     let run = || {
         let net = Dmio::<f32>::new(Config::tiny(), 6);
         net.set_training(false);
-        let answer = net.infer_ensembled(&left, &right, 1, 2, 8);
+        let member = |l: &Tensor<f32>, r: &Tensor<f32>| Ok::<_, ()>(net.infer_upscaled(l, r, 1, 2));
+        let answer = ensembled(8, (&left, &right), member).unwrap();
         answer
             .data()
             .iter()
