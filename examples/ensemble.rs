@@ -6,7 +6,7 @@
 //! ```sh
 //! cargo run --release --example ensemble -- weights/dmio-tiny.safetensors
 //! ```
-//! (about 25 minutes on 2 cores; output in `docs/runs/ensemble/output.txt`).
+//! (35 minutes on 2 cores shared with other runs; output in `docs/runs/ensemble/output.txt`).
 
 #[path = "common/aloe_quarter.rs"]
 mod aloe_quarter;
