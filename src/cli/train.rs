@@ -120,6 +120,12 @@ pub struct TrainCliArgs {
     /// at most 16); with --init it may differ from the file's.
     #[arg(long, value_name = "P")]
     pub refinement_passes: Option<usize>,
+    /// Build each training step's cost volume at one of these depths (pixels, multiples of 32),
+    /// drawn from --seed (not the paper's), so that the network learns to ignore empty levels and
+    /// can later run with a deeper volume (`dmio infer --max-disp`). The saved network, the loss
+    /// and the validation keep the preset's max_disp. Default: the preset's depth in every step.
+    #[arg(long, value_name = "M", num_args = 1..)]
+    pub volume_depths: Vec<usize>,
     /// Output folder (created; must not hold a run already).
     #[arg(long, required_unless_present = "resume")]
     pub out: Option<PathBuf>,
@@ -203,6 +209,7 @@ impl TrainCliArgs {
         a.refinement = self.refinement.unwrap_or(a.refinement);
         a.refinement_radius = self.refinement_radius.unwrap_or(a.refinement_radius);
         a.refinement_passes = self.refinement_passes.unwrap_or(a.refinement_passes);
+        a.volume_depths = self.volume_depths.clone();
         if a.seed == VALIDATION_SEED {
             return Err(CliError::input(format!(
                 "--seed {VALIDATION_SEED} is the validation scenes' seed"
@@ -259,6 +266,7 @@ impl TrainCliArgs {
             ("--refinement", self.refinement.is_some()),
             ("--refinement-radius", self.refinement_radius.is_some()),
             ("--refinement-passes", self.refinement_passes.is_some()),
+            ("--volume-depths", !self.volume_depths.is_empty()),
         ];
         match given.iter().find(|(_, g)| *g) {
             Some((name, _)) => Err(CliError::input(format!(

@@ -87,7 +87,16 @@ pub struct TrainArgs {
     /// Refinement passes (`Config::refinement_passes`; default 1), each on the previous one's
     /// answer. With `init`, it may differ from the file's: the weights do not depend on it.
     pub refinement_passes: usize,
+    /// Depths of the cost volume in training steps (full-resolution pixels, positive multiples
+    /// of 32), one drawn per step from the seed (not the paper's): a network that meets empty
+    /// levels beyond the scene's disparities in training can be run with a deeper volume than
+    /// its own (`dmio infer --max-disp`). Empty, the default: the config's `max_disp` in every
+    /// step. The saved network, its validation and the loss keep the config's `max_disp`.
+    pub volume_depths: Vec<usize>,
 }
+
+/// The deepest cost volume a training step may build (full-resolution pixels).
+pub const MAX_VOLUME_DEPTH: usize = 512;
 
 /// The settings of the procedural scenes that a run may change (the rest are the defaults of
 /// [`SceneParams`]).
@@ -170,6 +179,7 @@ impl TrainArgs {
             refinement: 0,
             refinement_radius: DEFAULT_CANDIDATE_RADIUS,
             refinement_passes: DEFAULT_PASSES,
+            volume_depths: Vec::new(),
         }
     }
 
@@ -258,6 +268,12 @@ impl TrainArgs {
         if self.refinement == 0 && self.refinement_passes != DEFAULT_PASSES {
             return Err("--refinement-passes: needs --refinement (the network it repeats)".into());
         }
+        let bad_depth = |&m: &usize| m == 0 || !m.is_multiple_of(32) || m > MAX_VOLUME_DEPTH;
+        if let Some(m) = self.volume_depths.iter().copied().find(bad_depth) {
+            return Err(format!(
+                "--volume-depths {m}: each must be a positive multiple of 32, at most {MAX_VOLUME_DEPTH}"
+            ));
+        }
         Ok(())
     }
 
@@ -299,6 +315,7 @@ impl TrainArgs {
             "refinement": self.refinement,
             "refinement_radius": self.refinement_radius,
             "refinement_passes": self.refinement_passes,
+            "volume_depths": self.volume_depths,
         })
     }
 
@@ -407,6 +424,20 @@ impl TrainArgs {
                     .ok_or("training settings: `refinement_passes` is not an unsigned integer")?
                     as usize,
                 None => DEFAULT_PASSES,
+            },
+            volume_depths: match value.get("volume_depths") {
+                Some(v) => v
+                    .as_array()
+                    .and_then(|depths| {
+                        depths
+                            .iter()
+                            .map(|m| m.as_u64().map(|m| m as usize))
+                            .collect()
+                    })
+                    .ok_or(
+                        "training settings: `volume_depths` is not a list of unsigned integers",
+                    )?,
+                None => Vec::new(),
             },
         })
     }

@@ -16,10 +16,14 @@ use crate::layers::schedule::OneCycle;
 use crate::layers::{Entry, Module, StateDict};
 use crate::tensor::random::{derive_seed, rng};
 use crate::tensor::Tensor;
+use rand::Rng;
 use std::path::Path;
 
 /// The stream of the bridge times `t_k` (spec §15.3), one generator per step.
 const TIMES_STREAM: u64 = 0x7431;
+
+/// The stream of the cost volume's depth in each step (`TrainArgs::volume_depths`).
+const DEPTH_STREAM: u64 = 0xD3E9;
 
 /// What one step measured.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -131,10 +135,26 @@ impl Trainer {
     /// drawn afresh, on the first sample of `batch`; this trainer is left as it was. The memory
     /// such a step takes is what one sample of this run's steps takes (the check of
     /// `cli::memory::check_training_memory`).
+    /// With `volume_depths`, the probe builds the deepest of them.
     pub fn probe_step(&self, batch: &Batch) -> Result<StepStats, TrainError> {
         let net = Dmio::new(self.net.config.clone(), self.args.seed);
-        let mut probe = Self::resume(net, self.args.clone(), self.step);
+        let deepest = self.args.volume_depths.iter().max();
+        let args = TrainArgs {
+            volume_depths: deepest.into_iter().copied().collect(),
+            ..self.args.clone()
+        };
+        let mut probe = Self::resume(net, args, self.step);
         probe.step(&batch.first_sample())
+    }
+
+    /// The depth (full-resolution pixels) of step `step`'s cost volume: one of `volume_depths`,
+    /// drawn from the seed and the step, or the config's `max_disp` if there are none.
+    pub fn volume_depth(&self, step: u64) -> usize {
+        let depths = &self.args.volume_depths;
+        match depths.len() {
+            0 => self.net.config.max_disp,
+            n => depths[rng(derive_seed(self.args.seed, &[DEPTH_STREAM, step])).gen_range(0..n)],
+        }
     }
 
     /// Optimiser steps done so far.
@@ -163,9 +183,12 @@ impl Trainer {
         };
         let tape = Tape::new();
         let (l, r) = (&batch.left, &batch.right);
+        // Only the forward reads the volume's depth; the loss keeps the config's `max_disp`.
+        self.net.aggregation.levels = self.volume_depth(step) / 4;
         let out = self
             .net
             .train_forward(&tape, l, r, target.0, target.1, iters, &times);
+        self.net.aggregation.levels = self.net.config.disparity_levels();
         let max_disp = self.net.config.max_disp;
         let (gt, valid) = (&batch.disparity, &batch.valid);
         let mut loss =

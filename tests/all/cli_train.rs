@@ -198,6 +198,9 @@ fn misuse_of_resume_and_out_is_refused() {
     );
     refused(&["--freeze", "nowhere"], "--freeze nowhere");
     refused(&["--matching-loss", "NaN"], "--matching-loss NaN");
+    refused(&["--volume-depths", "96", "40"], "--volume-depths 40");
+    refused(&["--volume-depths", "0"], "--volume-depths 0");
+    refused(&["--volume-depths", "544"], "--volume-depths 544");
     // A setting given with --resume: exit 2, naming the option.
     let refused_on_resume = |extra: &[&str], needle: &str| {
         let out = dmio()
@@ -230,6 +233,10 @@ fn misuse_of_resume_and_out_is_refused() {
     refused_on_resume(
         &["--matching-loss", "1"],
         "--matching-loss: a resumed run keeps",
+    );
+    refused_on_resume(
+        &["--volume-depths", "128"],
+        "--volume-depths: a resumed run keeps",
     );
 }
 

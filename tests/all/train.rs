@@ -380,7 +380,83 @@ fn a_fine_tuning_stage_starts_from_the_given_weights() {
     fields.remove("refinement_radius");
     fields.remove("refinement_passes");
     fields.remove("freeze_statistics");
+    fields.remove("volume_depths");
     assert_eq!(TrainArgs::from_json(&old).unwrap(), args());
+}
+
+/// `volume_depths`: each step builds its cost volume at one of them, drawn from the seed (each is
+/// drawn, nothing else is); a step at the config's own depth is the step without the setting, bit
+/// for bit, and a step at another depth is not; after a step the network's volume has the
+/// config's depth again; a run that pauses and resumes ends with the weights of the uninterrupted
+/// run; the settings read back from their JSON.
+#[test]
+fn a_run_can_build_its_cost_volumes_at_several_depths() {
+    let choices = vec![64, 128, 192];
+    let several = TrainArgs {
+        steps: 4,
+        volume_depths: choices.clone(),
+        ..args()
+    };
+    assert_eq!(TrainArgs::from_json(&several.to_json()).unwrap(), several);
+    let plain = Trainer::new(args()).unwrap();
+    let drawing = Trainer::new(several.clone()).unwrap();
+    let drawn: Vec<usize> = (0..60).map(|s| drawing.volume_depth(s)).collect();
+    assert!(choices.iter().all(|m| drawn.contains(m)), "{drawn:?}");
+    assert!(drawn.iter().all(|m| choices.contains(m)), "{drawn:?}");
+    let own = plain.net.config.max_disp;
+    assert!((0..60).all(|s| plain.volume_depth(s) == own));
+
+    let one_step = |volume_depths: Vec<usize>| {
+        let mut t = Trainer::new(TrainArgs {
+            volume_depths,
+            ..args()
+        })
+        .unwrap();
+        let stats = t.step(&source(None).batch(0).unwrap()).unwrap();
+        let levels = t.net.aggregation.levels;
+        (stats, bits(&t), levels)
+    };
+    let (stats, weights, levels) = one_step(Vec::new());
+    let (same_stats, same_weights, _) = one_step(vec![own]);
+    assert_eq!(stats.loss.to_bits(), same_stats.loss.to_bits());
+    assert!(
+        weights == same_weights,
+        "the config's own depth changed the step"
+    );
+    let (deeper_stats, _, deeper_levels) = one_step(vec![2 * own]);
+    assert_ne!(stats.loss, deeper_stats.loss);
+    assert_eq!((levels, deeper_levels), (own / 4, own / 4));
+
+    let straight_dir = tempfile::tempdir().unwrap();
+    let mut straight = Trainer::new(several.clone()).unwrap();
+    assert_eq!(
+        go(&mut straight, straight_dir.path(), None),
+        Ok(Outcome::Finished)
+    );
+    let paused_dir = tempfile::tempdir().unwrap();
+    let mut paused = Trainer::new(several.clone()).unwrap();
+    assert_eq!(
+        go(&mut paused, paused_dir.path(), Some(2)),
+        Ok(Outcome::Paused)
+    );
+    drop(paused);
+    let mut resumed = load_state(&paused_dir.path().join("state.safetensors")).unwrap();
+    assert_eq!(resumed.args, several);
+    assert_eq!(
+        go(&mut resumed, paused_dir.path(), None),
+        Ok(Outcome::Finished)
+    );
+    assert!(
+        bits(&straight) == bits(&resumed),
+        "resuming changed the weights"
+    );
+
+    let shallow = TrainArgs {
+        volume_depths: vec![96, 40],
+        ..args()
+    };
+    let err = shallow.validate().unwrap_err();
+    assert!(err.contains("--volume-depths 40"), "{err}");
 }
 
 /// `refinement` with `init` from a network without one: every tensor of the file is kept, the
