@@ -105,10 +105,12 @@ pub struct ModelArgs {
     /// config's) the volume keeps the depth the network was trained with, which can be more
     /// accurate when the pair's disparities fit in M/U. `auto`: a first run at the pair's size,
     /// then, if its disparities leave room, a second run enlarged by the largest U whose
-    /// disparities still fit the volume's depth M (its 95th percentile times U at most 0.9·M,
-    /// a rule chosen on procedural scenes: `examples/autoscale.rs`) and whose enlarged pair
-    /// has at most 2²¹ pixels. Default: auto for `dmio infer`, 1 for `dmio eval` (which measures
-    /// the settings it is given).
+    /// disparities fit a volume a third deeper than M (4/3·M down to a multiple of 32; the
+    /// first run's 95th percentile times U at most 0.9 of that depth) and whose enlarged pair has
+    /// at most 2²¹ pixels, with the volume as deep as they need (the percentile times U over
+    /// 0.9, up to a multiple of 32, at least M; with --max-disp, M). The rule was chosen on
+    /// procedural scenes: `examples/autoscale.rs`, `examples/deep_auto.rs`. Default: auto for
+    /// `dmio infer`, 1 for `dmio eval` (which measures the settings it is given).
     #[arg(long, value_name = "U|auto")]
     pub upscale: Option<Factor>,
     /// Run the network's refinement this many times, each pass on the previous one's answer,
@@ -144,7 +146,15 @@ pub struct Model {
     pub max_memory: Option<f64>,
     /// Runs whose answers' median is the answer (`--ensemble`; see [`ensembled`]).
     pub ensemble: usize,
+    /// The deepest cost volume (enlarged pixels) `--upscale auto` may run an enlarged pair with:
+    /// [`AUTO_DEEPENING`] times the config's depth, or the depth `--max-disp` fixes.
+    pub deepest: usize,
 }
+
+/// How much deeper than the config's (a third, rounded down to a multiple of 32) `--upscale
+/// auto` may make the cost volume of an enlarged pair, chosen on procedural scenes
+/// (`examples/deep_auto.rs`).
+pub const AUTO_DEEPENING: f64 = 4.0 / 3.0;
 
 /// `--upscale` or `--downscale`: a fixed factor, or the rule of [`AUTO_SCALE`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -406,12 +416,18 @@ impl ModelArgs {
         let net = Dmio::<f32>::new(config, 0);
         load_checkpoint_file(&file, &net).map_err(|e| CliError::input(shorten(&e.0, 6)))?;
         net.set_training(false);
+        let depth = net.config.max_disp;
+        let deepest = match self.max_disp {
+            Some(_) => depth,
+            None => ((depth as f64 * AUTO_DEEPENING / 32.0).floor() as usize * 32).max(depth),
+        };
         Ok(Model {
             net,
             iters,
             upscale: self.upscale(),
             max_memory: self.max_memory,
             ensemble: self.ensemble,
+            deepest,
         })
     }
 }

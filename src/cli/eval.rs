@@ -274,7 +274,7 @@ pub fn run(args: &EvalArgs) -> Result<(), CliError> {
                 false => downscale_sample(pair, k, &l)?,
             };
             let views = (&pair.left, &pair.right);
-            let (pred, used) =
+            let (pred, used, depth) =
                 run_network(&model, views, Some(reduction), &progress, "", &mut clock)?;
             let pred = restore_size(pred, k, size, args.keep_size);
             progress.finish();
@@ -300,6 +300,7 @@ pub fn run(args: &EvalArgs) -> Result<(), CliError> {
                 "keep_size": args.keep_size,
                 "upscale": factor_json(model.upscale),
                 "upscale_used": used,
+                "depth_used": depth,
                 "ensemble": model.ensemble,
                 "seconds": clock.total(),
             });
@@ -340,7 +341,7 @@ fn run_dataset(
         } = s;
         let pair = read_sample(left, right, gt, Some(*gt_format), mask.as_deref())?;
         let prefix = format!("[{}/{}] {name}: ", i + 1, samples.len());
-        let (pred, _) = run_network(
+        let (pred, _, _) = run_network(
             &model,
             (&pair.left, &pair.right),
             None,

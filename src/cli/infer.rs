@@ -146,7 +146,8 @@ impl Reduction {
 
 /// Runs the network on one pair with a progress bar over its stages; `prefix` goes in front of
 /// each stage label (e.g. the sample's name). The time counts as network time. Returns the
-/// disparity and the enlargement it was run at (with `--upscale auto`, the one chosen).
+/// disparity, the enlargement it was run at and the depth of the volume in the enlarged pixels
+/// (with `--upscale auto`, those chosen).
 /// Each run is first checked against the memory ([`check_memory`]); `reduction` says how the pair
 /// was reduced (`None`: not an option), for the advice of a refusal, and may hold the answer at
 /// `U = 1` already, which is then not computed again.
@@ -157,13 +158,13 @@ pub fn run_network(
     progress: &Progress,
     prefix: &str,
     clock: &mut RunClock,
-) -> Result<(Tensor<f32>, usize), CliError> {
+) -> Result<(Tensor<f32>, usize, usize), CliError> {
     let downscale = reduction.as_ref().map(|r| (r.k, r.option));
     let known = reduction.and_then(|r| r.answer);
     let mut checked = None;
-    // One run at enlargement `u` on views of the pair's size (the pair, or an ensemble member's
-    // views of it); the memory is checked once per enlargement.
-    let mut run_at = |u: usize, (left, right): (&Tensor<f32>, &Tensor<f32>)| {
+    // One run at enlargement `u` with a volume `depth` deep on views of the pair's size (the
+    // pair, or an ensemble member's views of it); the memory is checked once per enlargement.
+    let mut run_at = |(u, depth): (usize, usize), (left, right): (&Tensor<f32>, &Tensor<f32>)| {
         let advice = |s: usize| smaller_run(model.upscale, u, downscale, s);
         let enlarged;
         let views = match u {
@@ -173,36 +174,41 @@ pub fn run_network(
                 (&enlarged.0, &enlarged.1)
             }
         };
+        let net = &model.net;
         if checked != Some(u) {
-            check_memory(model, views, (progress, prefix), &advice)?;
+            net.with_volume_depth(depth, || {
+                check_memory(model, views, (progress, prefix), &advice)
+            })?;
             checked = Some(u);
         }
-        let answer = run_staged(model, views, progress, prefix, clock);
+        let answer =
+            net.with_volume_depth(depth, || run_staged(model, views, progress, prefix, clock));
         Ok::<_, CliError>(match u {
             1 => answer,
             _ => shrink_disparity(&answer, u),
         })
     };
     let runs = Stage::count(model.iters);
-    let (mut first, u) = match model.upscale {
-        Factor::Fixed(u @ 2..) => (None, u),
+    let depth = model.net.config.max_disp;
+    let (mut first, (u, depth)) = match model.upscale {
+        Factor::Fixed(u @ 2..) => (None, (u, depth)),
         upscale => {
             let first = match known {
                 Some(answer) => {
                     progress.skip(runs);
                     answer
                 }
-                None => run_at(1, (left, right))?,
+                None => run_at((1, depth), (left, right))?,
             };
             match upscale {
-                Factor::Auto => match AUTO_SCALE.enlargement(&first, model.pair_depth()) {
-                    1 => (Some(first), 1),
-                    u => {
+                Factor::Auto => match AUTO_SCALE.deepened(&first, depth, model.deepest) {
+                    (1, _) => (Some(first), (1, depth)),
+                    chosen => {
                         progress.extend(runs);
-                        (None, u)
+                        (None, chosen)
                     }
                 },
-                Factor::Fixed(_) => (Some(first), 1),
+                Factor::Fixed(_) => (Some(first), (1, depth)),
             }
         }
     };
@@ -210,9 +216,9 @@ pub fn run_network(
     // The first member is the pair as given: its answer at U = 1 may be known already.
     let member = |l: &Tensor<f32>, r: &Tensor<f32>| match first.take() {
         Some(answer) => Ok(answer),
-        None => run_at(u, (l, r)),
+        None => run_at((u, depth), (l, r)),
     };
-    Ok((ensembled(model.ensemble, (left, right), member)?, u))
+    Ok((ensembled(model.ensemble, (left, right), member)?, u, depth))
 }
 
 /// How to run a pair `s` times smaller (per side) than the run at enlargement `u` that
@@ -340,14 +346,18 @@ pub fn run(args: &InferArgs) -> Result<(), CliError> {
     let size = size_of(&pair.0);
     let (left, right) = downscale_pair(pair, k, &args.left)?;
     let reduced = Some(reduction);
-    let (disp, u) = run_network(&model, (&left, &right), reduced, &progress, "", &mut clock)?;
+    let (disp, u, depth) =
+        run_network(&model, (&left, &right), reduced, &progress, "", &mut clock)?;
     let disp = restore_size(disp, k, size, keep_size);
     progress.finish();
     if downscale == Factor::Auto {
         println!("--downscale auto: ran at K = {k}");
     }
     if model.upscale == Factor::Auto {
-        println!("--upscale auto: ran at U = {u}");
+        match depth == model.net.config.max_disp {
+            true => println!("--upscale auto: ran at U = {u}"),
+            false => println!("--upscale auto: ran at U = {u}, the volume {depth} px deep"),
+        }
     }
     println!("{}", describe(&disp));
     for line in args.output.write(&disp)? {

@@ -6,6 +6,7 @@ use crate::autograd::{Tape, Var};
 use crate::layers::blocks::{BasicConv3d, FeatureAtt};
 use crate::layers::{Conv3d, ConvSpec, Entry, Init, Module};
 use crate::tensor::{Float, Tensor};
+use std::cell::Cell;
 
 /// `Conv3d(cin → cout, k, stride s, pad k/2)` + BatchNorm3d + LeakyReLU.
 fn conv3d<T: Float>(init: &Init, cin: usize, cout: usize, k: usize, s: usize) -> BasicConv3d<T> {
@@ -160,8 +161,8 @@ pub struct CostAggregation<T: Float> {
     pub classifier: Conv3d<T>,
     /// Correlation groups `G` (8 in every preset).
     pub groups: usize,
-    /// Disparity levels `D = max_disp/4` at 1/4 resolution.
-    pub levels: usize,
+    /// Disparity levels `D = max_disp/4` at 1/4 resolution (see [`CostAggregation::levels`]).
+    levels: Cell<usize>,
 }
 
 impl<T: Float> CostAggregation<T> {
@@ -177,8 +178,19 @@ impl<T: Float> CostAggregation<T> {
                 .no_bias()
                 .build(&init.sub("classifier")),
             groups,
-            levels,
+            levels: Cell::new(levels),
         }
+    }
+
+    /// Disparity levels `D` of the volume the next forward builds: `max_disp/4`, unless a caller
+    /// of [`CostAggregation::set_levels`] deepened it (no weight depends on `D`).
+    pub fn levels(&self) -> usize {
+        self.levels.get()
+    }
+
+    /// Builds the volume with `levels` disparity levels from the next forward on.
+    pub fn set_levels(&self, levels: usize) {
+        self.levels.set(levels);
     }
 
     /// Descriptors `f_l`, `f_r [B, C, h, w]` and the left features `[F4, x8′, x16′, x32]` → volumes
@@ -190,7 +202,7 @@ impl<T: Float> CostAggregation<T> {
         right: &Var<T>,
         features: &[Var<T>; 4],
     ) -> Volumes<T> {
-        let gwc = left.gwc_volume(right, self.groups, self.levels);
+        let gwc = left.gwc_volume(right, self.groups, self.levels());
         let stem = self.corr_stem.forward(tape, &gwc);
         let excited = self.corr_feature_att.forward(tape, &stem, &features[0]);
         let geometry = self.cost_agg.forward(tape, &excited, features);

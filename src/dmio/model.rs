@@ -166,6 +166,21 @@ impl<T: Float> Dmio<T> {
         }
     }
 
+    /// `f` run with the cost volume `depth` full-resolution pixels deep (a positive multiple of
+    /// 32) instead of the config's `max_disp`, which is restored afterwards. No weight depends
+    /// on the depth; a network trained with one depth may answer differently at another
+    /// (`dmio train --volume-depths`).
+    pub fn with_volume_depth<R>(&self, depth: usize, f: impl FnOnce() -> R) -> R {
+        debug_assert!(
+            depth > 0 && depth.is_multiple_of(32),
+            "volume depth {depth}"
+        );
+        self.aggregation.set_levels(depth / 4);
+        let result = f();
+        self.aggregation.set_levels(self.config.disparity_levels());
+        result
+    }
+
     /// Spec §2 stages 1–9 on images in `[0, 255]` (`[B, 3, H, W]`, H and W multiples of 32).
     pub fn encode(
         &self,

@@ -92,6 +92,24 @@ impl AutoScale {
             .unwrap_or(1)
     }
 
+    /// The enlargement and the volume's depth for a network whose cost volume may be deepened
+    /// from `max_disp` up to `deepest` (`Config::deepest_volume`): `U` as
+    /// [`AutoScale::enlargement`] picks it for a volume `deepest` deep, and the shallowest depth
+    /// that holds `U · q / fill`, a multiple of 32 between `max_disp` and `deepest` (`U = 1`:
+    /// `max_disp`, the first answer's). With `deepest = max_disp`:
+    /// [`AutoScale::enlargement`]'s `U` at `max_disp`.
+    pub fn deepened(&self, first: &Tensor<f32>, max_disp: usize, deepest: usize) -> (usize, usize) {
+        let deepest = deepest.max(max_disp);
+        match self.enlargement(first, deepest) {
+            1 => (1, max_disp),
+            u => {
+                let needed = u as f64 * quantile(first.data(), self.quantile) / self.fill;
+                let depth = (needed / 32.0).ceil() as usize * 32;
+                (u, depth.clamp(max_disp, deepest))
+            }
+        }
+    }
+
     /// The reduction of a pair of `pixels` pixels whose answer at `1/k0` of its size is `coarse`,
     /// with a cost volume `max_disp` deep: the smallest `K ≤ k_max` with `q · k0 / K ≤ fill · M`
     /// (`q · k0`: the quantile in the pair's pixels) and `pixels / K² ≤ max_pixels`; `k_max` when
@@ -190,6 +208,28 @@ mod tests {
         };
         assert_eq!(small.enlargement(&of(10.0), 96), 3);
         assert_eq!(small.enlargement(&of(30.0), 96), 2);
+    }
+
+    #[test]
+    fn a_deeper_volume_lets_the_rule_enlarge_further_as_deep_as_needed() {
+        let rule = AutoScale {
+            quantile: 1.0,
+            fill: 0.8,
+            max_pixels: 1 << 20,
+        };
+        let of = |d: f32| Tensor::new(&[1, 1, 1, 2], vec![d, d / 2.0]);
+        // Up to 96 (the trained depth): as `enlargement`, at 96.
+        assert_eq!(rule.deepened(&of(20.0), 96, 96), (3, 96));
+        assert_eq!(rule.deepened(&of(20.0), 96, 64), (3, 96));
+        // Up to 192 (153.6 px of room): 4 · 20 = 80 needs 80 / 0.8 = 100 px, so 128.
+        assert_eq!(rule.deepened(&of(20.0), 96, 192), (4, 128));
+        // 3 · 30 = 90 needs 112.5 px, so 128; 4 · 30 = 120 needs 150 > 128 but fits 160.
+        assert_eq!(rule.deepened(&of(30.0), 96, 128), (3, 128));
+        assert_eq!(rule.deepened(&of(30.0), 96, 160), (4, 160));
+        // 4 · 10 = 40 needs 50 px: never shallower than the trained depth.
+        assert_eq!(rule.deepened(&of(10.0), 96, 192), (4, 96));
+        // Not even 2 fits: U = 1 at the trained depth, the first answer's.
+        assert_eq!(rule.deepened(&of(300.0), 96, 192), (1, 96));
     }
 
     #[test]

@@ -184,11 +184,10 @@ impl Trainer {
         let tape = Tape::new();
         let (l, r) = (&batch.left, &batch.right);
         // Only the forward reads the volume's depth; the loss keeps the config's `max_disp`.
-        self.net.aggregation.levels = self.volume_depth(step) / 4;
-        let out = self
-            .net
-            .train_forward(&tape, l, r, target.0, target.1, iters, &times);
-        self.net.aggregation.levels = self.net.config.disparity_levels();
+        let out = self.net.with_volume_depth(self.volume_depth(step), || {
+            self.net
+                .train_forward(&tape, l, r, target.0, target.1, iters, &times)
+        });
         let max_disp = self.net.config.max_disp;
         let (gt, valid) = (&batch.disparity, &batch.valid);
         let mut loss =

@@ -168,7 +168,8 @@ fn eval_downscale_takes_the_centre_of_each_ground_truth_block() {
 /// `dmio infer` on a window `(x, y, w, h)` of full-size Aloe, by default, with the options of the
 /// default spelled out, and with the K and U it reports given as fixed factors: all three must
 /// write the same bytes (the fixed factors compute afresh the answer that the default may take
-/// from its coarse run). Returns K and U, and the default's stdout.
+/// from its coarse run; a deepened volume, `--max-disp D/U`). Returns K and U, and the default's
+/// stdout.
 fn default_against_fixed((x, y, w, h): (u32, u32, u32, u32)) -> (usize, usize, String) {
     let dir = tempfile::tempdir().unwrap();
     let p = |n: &str| dir.path().join(n);
@@ -192,17 +193,27 @@ fn default_against_fixed((x, y, w, h): (u32, u32, u32, u32)) -> (usize, usize, S
         let line = stdout.lines().find(|l| l.starts_with(prefix));
         line.unwrap_or_else(|| panic!("no {prefix:?} in {stdout}"))[prefix.len()..].to_string()
     };
-    let (k, u) = (
-        factor("--downscale auto: ran at K = "),
-        factor("--upscale auto: ran at U = "),
-    );
+    let k = factor("--downscale auto: ran at K = ");
+    // `U`, or `U, the volume D px deep`: then the fixed run needs `--max-disp D/U`.
+    let enlargement = factor("--upscale auto: ran at U = ");
+    let (u, depth) = match enlargement.split_once(", the volume ") {
+        Some((u, rest)) => (u.to_string(), rest.trim_end_matches(" px deep").to_string()),
+        None => (enlargement.clone(), String::new()),
+    };
     assert!(stdout.contains(&format!("disparity {w}x{h}")), "{stdout}");
     let named = ["--downscale", "auto", "--keep-size", "--upscale", "auto"];
     assert_eq!(run(&named, "named.pfm").1, default);
-    let fixed = ["--downscale", &k, "--keep-size", "--upscale", &u];
-    assert_eq!(run(&fixed, "fixed.pfm").1, default);
+    let mut fixed = vec!["--upscale".to_string(), u.clone()];
+    if !depth.is_empty() {
+        let (d, n): (usize, usize) = (depth.parse().unwrap(), u.parse().unwrap());
+        assert_eq!(d % n, 0, "{stdout}");
+        fixed.extend(["--max-disp".to_string(), (d / n).to_string()]);
+    }
+    let fixed: Vec<&str> = fixed.iter().map(String::as_str).collect();
+    let kept = [&["--downscale", &k, "--keep-size"][..], &fixed].concat();
+    assert_eq!(run(&kept, "fixed.pfm").1, default);
     // Without --keep-size, an explicit --downscale keeps the reduced size.
-    let (reduced, _) = run(&["--downscale", &k, "--upscale", &u], "reduced.pfm");
+    let (reduced, _) = run(&[&["--downscale", &k][..], &fixed].concat(), "reduced.pfm");
     let (k, u): (usize, usize) = (k.parse().unwrap(), u.parse().unwrap());
     let size = format!("disparity {}x{}", w as usize / k, h as usize / k);
     assert!(reduced.contains(&size), "{reduced}");

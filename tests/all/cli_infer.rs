@@ -335,7 +335,7 @@ fn refinement_passes_override_the_config() {
         let d = p(out).to_string_lossy().into_owned();
         infer_in(
             dir.path(),
-            &[&["--iters", "2", "--out", &d], extra].concat(),
+            &[&["--iters", "2", "--upscale", "1", "--out", &d], extra].concat(),
         );
         read_pfm(&p(out))
     };
@@ -509,17 +509,45 @@ fn gray_and_16_bit_inputs_bare_state_dicts_and_overrides() {
     assert_ne!(bits(&got), bits(&want), "--max-disp changed nothing");
 }
 
-/// The rule `--upscale auto` documents, written out again: the 95th percentile `q` of the first
-/// answer (the element of rank ⌊0.95·(n−1)⌋), and the largest `U ≤ 4` with `U · q ≤ 0.9 · M`
-/// (the cap on the enlarged pixels, 2²¹, is far above these pairs).
-fn documented_auto_factor(first: &Tensor<f32>, max_disp: f32) -> usize {
+/// The rule `--upscale auto` documents, written out again for a volume `max_disp` deep that may
+/// be deepened to `deepest` (4/3 of 96 is 128; with `--max-disp`, no deeper): the 95th percentile
+/// `q` of the first answer (the element of rank ⌊0.95·(n−1)⌋), the largest `U ≤ 4` with
+/// `U · q ≤ 0.9 · deepest` (the cap on the enlarged pixels, 2²¹, is far above these pairs), and
+/// the depth `U · q / 0.9` up to a multiple of 32, at least `max_disp`: `(U, depth)`.
+fn documented_auto_rule(first: &Tensor<f32>, max_disp: usize, deepest: usize) -> (usize, usize) {
     let mut sorted = first.data().to_vec();
     sorted.sort_by(f32::total_cmp);
-    let q = sorted[(0.95 * (sorted.len() - 1) as f64) as usize];
-    (2..=4)
+    let q = sorted[(0.95 * (sorted.len() - 1) as f64) as usize] as f64;
+    match (2..=4)
         .rev()
-        .find(|&u| u as f32 * q <= 0.9 * max_disp)
-        .unwrap_or(1)
+        .find(|&u| u as f64 * q <= 0.9 * deepest as f64)
+    {
+        Some(u) => (
+            u,
+            ((u as f64 * q / 0.9 / 32.0).ceil() as usize * 32).max(max_disp),
+        ),
+        None => (1, max_disp),
+    }
+}
+
+/// `dmio infer` with the bundled model on Aloe reduced `k` times (`--downscale k`): the answer,
+/// what it prints and the answer's bits.
+fn bundled_on_aloe(dir: &Path, k: usize, extra: &[&str], name: &str) -> (String, Tensor<f32>) {
+    let aloe = |n: &str| {
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("assets/aloe")
+            .join(n)
+            .to_string_lossy()
+            .into_owned()
+    };
+    let (l, r) = (aloe("aloeL.jpg"), aloe("aloeR.jpg"));
+    let k = k.to_string();
+    let common = ["infer", "--left", &l, "--right", &r, "--downscale", &k];
+    let d = dir.join(name).to_string_lossy().into_owned();
+    let stdout = ok(&dmio(
+        &[&common[..], &["--quiet", "--out", &d], extra].concat(),
+    ));
+    (stdout, read_pfm(Path::new(&d)))
 }
 
 /// `--upscale auto` with the bundled model on Aloe at 1/16 of its size (80×69, disparities up to
@@ -529,28 +557,12 @@ fn documented_auto_factor(first: &Tensor<f32>, max_disp: f32) -> usize {
 #[test]
 fn upscale_auto_enlarges_by_the_rule_s_factor() {
     let dir = tempfile::tempdir().unwrap();
-    let out = |n: &str| dir.path().join(n).to_string_lossy().into_owned();
-    let aloe = |n: &str| {
-        Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("assets/aloe")
-            .join(n)
-            .to_string_lossy()
-            .into_owned()
-    };
-    let (l, r) = (aloe("aloeL.jpg"), aloe("aloeR.jpg"));
-    let run = |extra: &[&str], name: &str| {
-        let common = ["infer", "--left", &l, "--right", &r, "--downscale", "16"];
-        let d = out(name);
-        let stdout = ok(&dmio(
-            &[&common[..], &["--quiet", "--out", &d], extra].concat(),
-        ));
-        (stdout, read_pfm(Path::new(&d)))
-    };
+    let run = |extra: &[&str], name: &str| bundled_on_aloe(dir.path(), 16, extra, name);
     let (_, first) = run(&["--upscale", "1"], "first.pfm");
-    let u = documented_auto_factor(&first, 96.0);
+    let (u, depth) = documented_auto_rule(&first, 96, 128);
     assert!(
-        u > 1,
-        "the rule kept U = 1 on a pair with disparities up to 13 px"
+        u > 1 && depth == 96,
+        "the rule picked U = {u}, depth {depth} on a pair with disparities up to 13 px"
     );
     let (stdout, auto) = run(&["--upscale", "auto"], "auto.pfm");
     assert!(
@@ -578,18 +590,59 @@ fn upscale_auto_enlarges_by_the_rule_s_factor() {
     assert_ne!(bits(&auto_two), bits(&auto));
 }
 
-/// Where the first answer leaves no room (an untrained network's disparities spread over the
-/// whole volume), `--upscale auto` keeps it: the answer of `Dmio::infer`, bit for bit.
+/// `--upscale auto` deepening the volume: Aloe at 1/5 of its size (256×222), whose first answer
+/// (95th percentile about 23 px) fits a third deeper volume at `U = 4` but the trained depth only
+/// at 3. It prints the factor and depth of the documented rule and writes what `--upscale 4
+/// --max-disp 32` writes (the volume 128 enlarged pixels deep), bit for bit, not what the trained
+/// depth gives; with `--max-disp 96` it keeps that depth.
+#[test]
+fn upscale_auto_deepens_the_volume_by_the_rule() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = |extra: &[&str], name: &str| bundled_on_aloe(dir.path(), 5, extra, name);
+    let (_, first) = run(&["--upscale", "1"], "first.pfm");
+    let (u, depth) = documented_auto_rule(&first, 96, 128);
+    assert!(
+        depth > 96 && depth % u == 0,
+        "this pair no longer exercises the deepening (U = {u}, depth {depth})"
+    );
+    let (stdout, auto) = run(&[], "auto.pfm");
+    let said = format!("--upscale auto: ran at U = {u}, the volume {depth} px deep");
+    assert!(stdout.contains(&said), "{stdout}");
+    let max_disp = (depth / u).to_string();
+    let fixed = ["--upscale", &u.to_string(), "--max-disp", &max_disp];
+    let (_, fixed) = run(&fixed, "fixed.pfm");
+    assert_eq!(bits(&auto), bits(&fixed));
+    let (u_kept, _) = documented_auto_rule(&first, 96, 96);
+    let (stdout, kept) = run(&["--max-disp", "96"], "kept.pfm");
+    assert!(
+        stdout.contains(&format!("--upscale auto: ran at U = {u_kept}\n")),
+        "{stdout}"
+    );
+    assert_ne!(bits(&kept), bits(&auto));
+}
+
+/// Where the first answer leaves no room (an untrained network's disparities spread over much of
+/// the volume; `--max-disp 96`, the network's own depth, so that the volume is not deepened),
+/// `--upscale auto` keeps it: the answer of `Dmio::infer`, bit for bit.
 #[test]
 fn upscale_auto_keeps_the_first_answer_when_nothing_fits() {
     let (dir, l, r) = pair_on_disk(64, 96, 25);
     let net = saved_network(dir.path(), 4);
     let want = net.infer(&l, &r, 2);
-    assert_eq!(documented_auto_factor(&want, 96.0), 1);
+    assert_eq!(documented_auto_rule(&want, 96, 96), (1, 96));
     let d = dir.path().join("d.pfm").to_string_lossy().into_owned();
     let stdout = infer_in(
         dir.path(),
-        &["--iters", "2", "--upscale", "auto", "--out", &d],
+        &[
+            "--iters",
+            "2",
+            "--upscale",
+            "auto",
+            "--max-disp",
+            "96",
+            "--out",
+            &d,
+        ],
     );
     assert!(stdout.contains("--upscale auto: ran at U = 1"), "{stdout}");
     assert_eq!(bits(&read_pfm(Path::new(&d))), bits(&want));
@@ -608,6 +661,8 @@ fn upscale_auto_keeps_the_first_answer_when_nothing_fits() {
             "2",
             "--upscale",
             "auto",
+            "--max-disp",
+            "96",
             "--ensemble",
             "2",
             "--out",

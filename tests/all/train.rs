@@ -413,7 +413,7 @@ fn a_run_can_build_its_cost_volumes_at_several_depths() {
         })
         .unwrap();
         let stats = t.step(&source(None).batch(0).unwrap()).unwrap();
-        let levels = t.net.aggregation.levels;
+        let levels = t.net.aggregation.levels();
         (stats, bits(&t), levels)
     };
     let (stats, weights, levels) = one_step(Vec::new());
