@@ -550,6 +550,14 @@ fn bundled_on_aloe(dir: &Path, k: usize, extra: &[&str], name: &str) -> (String,
     (stdout, read_pfm(Path::new(&d)))
 }
 
+/// The bundled model's answer on Aloe reduced `k` times, as it is (`--upscale 1`), and the
+/// `(U, depth)` the documented rule picks from it for the bundle (96 px deep, deepened to 128).
+fn first_answer_and_rule(dir: &Path, k: usize) -> (Tensor<f32>, (usize, usize)) {
+    let (_, first) = bundled_on_aloe(dir, k, &["--upscale", "1"], "first.pfm");
+    let rule = documented_auto_rule(&first, 96, 128);
+    (first, rule)
+}
+
 /// `--upscale auto` with the bundled model on Aloe at 1/16 of its size (80×69, disparities up to
 /// 13 px, so an enlargement fits): it reports the factor the documented rule picks from the answer
 /// at the pair's own size, and writes what `--upscale U --max-disp 96/U` writes (the same network,
@@ -558,8 +566,7 @@ fn bundled_on_aloe(dir: &Path, k: usize, extra: &[&str], name: &str) -> (String,
 fn upscale_auto_enlarges_by_the_rule_s_factor() {
     let dir = tempfile::tempdir().unwrap();
     let run = |extra: &[&str], name: &str| bundled_on_aloe(dir.path(), 16, extra, name);
-    let (_, first) = run(&["--upscale", "1"], "first.pfm");
-    let (u, depth) = documented_auto_rule(&first, 96, 128);
+    let (first, (u, depth)) = first_answer_and_rule(dir.path(), 16);
     assert!(
         u > 1 && depth == 96,
         "the rule picked U = {u}, depth {depth} on a pair with disparities up to 13 px"
@@ -599,8 +606,7 @@ fn upscale_auto_enlarges_by_the_rule_s_factor() {
 fn upscale_auto_deepens_the_volume_by_the_rule() {
     let dir = tempfile::tempdir().unwrap();
     let run = |extra: &[&str], name: &str| bundled_on_aloe(dir.path(), 5, extra, name);
-    let (_, first) = run(&["--upscale", "1"], "first.pfm");
-    let (u, depth) = documented_auto_rule(&first, 96, 128);
+    let (first, (u, depth)) = first_answer_and_rule(dir.path(), 5);
     assert!(
         depth > 96 && depth % u == 0,
         "this pair no longer exercises the deepening (U = {u}, depth {depth})"
