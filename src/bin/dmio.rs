@@ -60,6 +60,7 @@ fn selfcheck(fixtures: Option<PathBuf>) -> ExitCode {
 }
 
 fn main() -> ExitCode {
+    cli::memory::keep_freed_memory();
     match Cli::parse().command {
         Command::Selfcheck { fixtures } => selfcheck(fixtures),
         Command::Infer(args) => exit_with(cli::infer::run(&args)),

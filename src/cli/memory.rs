@@ -117,6 +117,62 @@ unsafe impl GlobalAlloc for CountingAllocator {
     }
 }
 
+/// The largest allocation the system allocator is asked to serve from its heap, and the free
+/// memory it may keep at the heap's top: 1 GiB ([`keep_freed_memory`]).
+const KEPT_BYTES: i32 = 1 << 30;
+
+/// Asks the system allocator (glibc's; elsewhere this does nothing) to keep the memory the
+/// network frees for its next tensors instead of handing it back to the kernel.
+///
+/// By default glibc maps every allocation above a threshold (dynamic, at most 32 MiB) afresh and
+/// unmaps it when it is freed, and the kernel zeroes each page again on its first touch. The
+/// network allocates and frees tensors of tens of MiB in every op, so on quarter-size Aloe with
+/// `dmio infer`'s default that was 5.8 million page faults and 10 s of system time in a 17 s run.
+/// With both thresholds at [`KEPT_BYTES`] (measured on 2 threads, the same bits out): that run
+/// 16.9 → 11.1 s, full-size Aloe 7.7 → 5.6 s, a `tiny` training step of the bundle's recipe
+/// 1.95 → 1.6 s, each with the same or a lower peak resident memory (thresholds of 64 and
+/// 256 MiB gained less). Called once by the `dmio` binary before any work.
+///
+/// It costs memory on large pairs: Aloe enlarged to 2564 × 2220 ran in 109.5 s instead of
+/// 145.6 s but peaked at 11.7 instead of 9.1 GiB (the heap's free memory is scattered between
+/// live tensors). So a run that [`check_memory`] checks, the one the estimate was measured for,
+/// first undoes it ([`return_freed_memory`]).
+pub fn keep_freed_memory() {
+    set_allocator_thresholds(KEPT_BYTES, KEPT_BYTES);
+}
+
+/// Undoes [`keep_freed_memory`]: glibc's thresholds as its defaults settle once large blocks
+/// have been freed (32 MiB to map an allocation afresh, 64 MiB of free memory at the heap's top
+/// to hand back).
+pub fn return_freed_memory() {
+    set_allocator_thresholds(32 << 20, 64 << 20);
+}
+
+/// Sets glibc's `M_MMAP_THRESHOLD` and `M_TRIM_THRESHOLD` (bytes); elsewhere does nothing.
+fn set_allocator_thresholds(mmap: i32, trim: i32) {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: `mallopt` only sets two of the allocator's parameters, and glibc serialises it
+    // with allocations.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, mmap);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, trim);
+    }
+    #[cfg(not(all(target_os = "linux", target_env = "gnu")))]
+    let _ = (mmap, trim);
+}
+
+/// The bytes this process holds (`VmRSS`; 0 where `/proc` does not say), after the allocator has
+/// handed back the free memory it kept ([`keep_freed_memory`]): the run would reuse that memory,
+/// so it is not counted as held.
+fn resident_now() -> f64 {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: `malloc_trim` only returns free pages of the allocator's heaps to the kernel.
+    unsafe {
+        libc::malloc_trim(0);
+    }
+    proc_kib("/proc/self/status", "VmRSS:").unwrap_or(0.0)
+}
+
 /// Whether [`CountingAllocator`] is the process's allocator (it then holds some bytes already:
 /// the embedded weights are read into tensors before any check).
 pub fn counting() -> bool {
@@ -197,7 +253,8 @@ const GIB: f64 = (1u64 << 30) as f64;
 /// more rows than [`PROBE_ROWS`] and the binary counts its heap; the probe costs a run on
 /// [`PROBE_ROWS`] of the rows (shown as the stage `{prefix}memory check` on `progress`). A pair
 /// that fits gets a `memory:` line on stderr with the estimate. `hint(s)` says how to run the
-/// pair `s` times smaller (per side), the least that would fit.
+/// pair `s` times smaller (per side), the least that would fit. A checked pair runs with the
+/// allocator's default behaviour ([`return_freed_memory`]), which the estimate was measured with.
 pub fn check_memory(
     model: &Model,
     (left, right): (&Tensor<f32>, &Tensor<f32>),
@@ -206,10 +263,14 @@ pub fn check_memory(
 ) -> Result<(), CliError> {
     let (h, w) = size_of(left);
     let asked = model.max_memory.is_some() || h * w > PROBE_ABOVE;
-    if !asked || h <= PROBE_ROWS || !counting() {
+    if !asked {
         return Ok(());
     }
-    let resident = proc_kib("/proc/self/status", "VmRSS:").unwrap_or(0.0);
+    return_freed_memory();
+    if h <= PROBE_ROWS || !counting() {
+        return Ok(());
+    }
+    let resident = resident_now();
     let Some((limit, what)) = memory_limit(model.max_memory, resident) else {
         return Ok(());
     };
@@ -271,7 +332,7 @@ pub fn check_training_memory(
     if !counting() {
         return Ok(None);
     }
-    let resident = proc_kib("/proc/self/status", "VmRSS:").unwrap_or(0.0);
+    let resident = resident_now();
     let Some((limit, what)) = memory_limit(max_memory_gib, resident) else {
         return Ok(None);
     };

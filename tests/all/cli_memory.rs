@@ -135,8 +135,10 @@ fn a_pair_that_fits_runs_unchanged_and_its_estimate_is_near_its_peak() {
     );
     let need = number_after(&err, "320×277 pair needs about", "GiB") * 1024.0;
     let peak = number_after(&err, "peak memory", "MiB");
-    // Measured: 0.22 GiB against a 212 MiB peak (+6 %). The band allows the allocator's slack
-    // (16–24 % of the heap measured, 25 % counted) to differ on another machine.
+    // Measured: 0.19 GiB against a 212 MiB peak (−8 %; 0.22 GiB, +6 %, before the binary kept
+    // freed memory and handed it back before reading what it holds). The band allows the
+    // allocator's slack (16–24 % of the heap measured, 25 % counted) to differ on another
+    // machine.
     assert!(
         (0.9..=1.35).contains(&(need / peak)),
         "estimate {need:.0} MiB against a peak of {peak:.0} MiB"
