@@ -38,6 +38,7 @@ struct Row {
 }
 
 fn main() -> Result<(), Box<dyn Error>> {
+    dmio::cli::memory::keep_freed_memory();
     let args: Vec<String> = std::env::args().skip(1).collect();
     let usage = "usage: ablation --out DIR LABEL=model.safetensors...";
     let (out, models) = match args.split_first() {

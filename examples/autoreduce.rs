@@ -95,6 +95,7 @@ fn pooled(scenes: &[Scene], pick: impl Fn(&Scene) -> usize) -> (f64, f64) {
 }
 
 fn main() -> Result<(), Box<dyn Error>> {
+    dmio::cli::memory::keep_freed_memory();
     let net = model_from_args("autoreduce")?;
     println!(
         "cost volume {} px deep; D: bad-2 % / EPE px in full-size pixels",

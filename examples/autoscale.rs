@@ -85,6 +85,7 @@ fn rule_pick(s: &Scene, qi: usize, fill: f64, max_disp: usize) -> usize {
 }
 
 fn main() -> Result<(), Box<dyn Error>> {
+    dmio::cli::memory::keep_freed_memory();
     let net = model_from_args("autoscale")?;
     let max_disp = net.config.max_disp;
     let mut small = Vec::new();

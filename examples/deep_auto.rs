@@ -75,6 +75,7 @@ fn pooled(scenes: &[Vec<Pick>]) -> String {
 }
 
 fn main() -> Result<(), Box<dyn Error>> {
+    dmio::cli::memory::keep_freed_memory();
     let net = model_from_args("deep_auto")?;
     let trained = net.config.max_disp;
     let mut small = Vec::new();

@@ -55,6 +55,7 @@ fn measure(net: &Dmio<f32>, pair: &Batch) -> Counts {
 }
 
 fn main() -> Result<(), Box<dyn Error>> {
+    dmio::cli::memory::keep_freed_memory();
     let net = model_from_args("ensemble")?;
     let aloe = aloe_quarter()?;
     let (u, single, fused) = measure(&net, &aloe);

@@ -22,6 +22,7 @@ const SCENES: usize = 16;
 const ITERS: usize = 8;
 
 fn main() -> Result<(), Box<dyn Error>> {
+    dmio::cli::memory::keep_freed_memory();
     let net = model_from_args("layouts")?;
     let near = SceneParams {
         background_depth: 1.0,

@@ -33,6 +33,7 @@ const SCENES: u64 = 8;
 const STARTS: [f64; 2] = [16.0, 40.0];
 
 fn main() -> Result<(), Box<dyn Error>> {
+    dmio::cli::memory::keep_freed_memory();
     let net = model_from_args("planes")?;
     println!("    d | D0 signed median | answer signed median | answer |e| median | bad-2 %");
     for start in STARTS {

@@ -167,6 +167,7 @@ struct Harness<'a> {
 }
 
 fn main() -> Result<(), Box<dyn Error>> {
+    dmio::cli::memory::keep_freed_memory();
     let s = Settings::parse();
     let net = Dmio::<f32>::load(&s.model, None)?;
     net.set_training(false);

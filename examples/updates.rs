@@ -51,6 +51,7 @@ const SCENES: usize = 4;
 const SHIFTS: [f32; 7] = [-2.0, -1.0, -0.5, 0.0, 0.5, 1.0, 2.0];
 
 fn main() -> Result<(), Box<dyn Error>> {
+    dmio::cli::memory::keep_freed_memory();
     let net = model_from_args("updates")?;
     let crop = aloe_crop()?;
     let (left, right) = (crop.left, crop.right);

@@ -37,6 +37,7 @@ const SCENES: usize = 16;
 const EDGE_SPAN: f32 = 4.0;
 
 fn main() -> Result<(), Box<dyn Error>> {
+    dmio::cli::memory::keep_freed_memory();
     let net = model_from_args("upsampling")?;
     println!("set        | pixels | answer | cells repeated | oracle | edges: share, answer, repeated, oracle");
     report("aloe/4", &measure(&net, &[aloe_crop()?]));

@@ -108,6 +108,7 @@ fn measure(net: &Dmio<f32>, pair: &Batch) -> (usize, Vec<(usize, usize)>) {
 }
 
 fn main() -> Result<(), Box<dyn Error>> {
+    dmio::cli::memory::keep_freed_memory();
     let net = model_from_args("windows")?;
     let aloe = aloe_quarter()?;
     let (u, counts) = measure(&net, &aloe);

@@ -119,7 +119,7 @@ unsafe impl GlobalAlloc for CountingAllocator {
 
 /// The largest allocation the system allocator is asked to serve from its heap, and the free
 /// memory it may keep at the heap's top: 1 GiB ([`keep_freed_memory`]).
-const KEPT_BYTES: i32 = 1 << 30;
+pub const KEPT_BYTES: i32 = 1 << 30;
 
 /// Asks the system allocator (glibc's; elsewhere this does nothing) to keep the memory the
 /// network frees for its next tensors instead of handing it back to the kernel.
@@ -131,7 +131,7 @@ const KEPT_BYTES: i32 = 1 << 30;
 /// With both thresholds at [`KEPT_BYTES`] (measured on 2 threads, the same bits out): that run
 /// 16.9 → 11.1 s, full-size Aloe 7.7 → 5.6 s, a `tiny` training step of the bundle's recipe
 /// 1.95 → 1.6 s, each with the same or a lower peak resident memory (thresholds of 64 and
-/// 256 MiB gained less). Called once by the `dmio` binary before any work.
+/// 256 MiB gained less). Called once by the `dmio` binary and the examples before any work.
 ///
 /// It costs memory on large pairs: Aloe enlarged to 2564 × 2220 ran in 109.5 s instead of
 /// 145.6 s but peaked at 11.7 instead of 9.1 GiB (the heap's free memory is scattered between
