@@ -10,9 +10,11 @@ use std::path::Path;
 /// The crop's height and width.
 const CROP: (usize, usize) = (256, 320);
 
-/// `assets/aloe` at quarter size, images, ground truth (quarter-size pixels) and validity cropped.
+/// The repository's `assets/aloe` (found from any working directory) at quarter size: images,
+/// ground truth (quarter-size pixels) and validity, cropped.
 pub fn aloe_crop() -> Result<Batch, Box<dyn Error>> {
-    let pair = aloe_set(Path::new("assets/aloe"), 4)?.pairs.remove(0);
+    let aloe = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/aloe");
+    let pair = aloe_set(&aloe, 4)?.pairs.remove(0);
     Ok(Batch {
         left: top_left(&pair.left),
         right: top_left(&pair.right),

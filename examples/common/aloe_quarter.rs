@@ -5,9 +5,11 @@ use dmio::train::validation::aloe_set;
 use std::error::Error;
 use std::path::Path;
 
-/// `assets/aloe` at quarter size: images, ground truth (quarter-size pixels) and validity.
+/// The repository's `assets/aloe` (found from any working directory) at quarter size: images,
+/// ground truth (quarter-size pixels) and validity.
 pub fn aloe_quarter() -> Result<Batch, Box<dyn Error>> {
-    let pair = aloe_set(Path::new("assets/aloe"), 4)?.pairs.remove(0);
+    let aloe = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/aloe");
+    let pair = aloe_set(&aloe, 4)?.pairs.remove(0);
     Ok(Batch {
         left: pair.left,
         right: pair.right,
