@@ -38,7 +38,7 @@ enum Command {
     /// benchmark split (--dataset).
     Eval(cli::eval::EvalArgs),
     /// Train a preset on procedural scenes or a dataset, with checkpoints and --resume.
-    Train(cli::train::TrainCliArgs),
+    Train(Box<cli::train::TrainCliArgs>),
     /// Check another backend: run the inference a reference file describes and compare each
     /// intermediate tensor it holds; exit 1 if any differs by more than --tol.
     Verify(cli::verify::VerifyArgs),

@@ -81,6 +81,11 @@ pub struct TrainCliArgs {
     /// (default 0.15 1; a low LO gives nearly textureless surfaces, like leaves or painted walls).
     #[arg(long, num_args = 2, value_names = ["LO", "HI"])]
     pub noise_contrast: Option<Vec<f64>>,
+    /// Procedural scenes: every ground-truth disparity lies in this range, in pixels (default
+    /// 1 80). Beyond the preset's max_disp, the loss counts those pixels only with
+    /// --loss-max-disp.
+    #[arg(long, num_args = 2, value_names = ["LO", "HI"])]
+    pub scene_disparity: Option<Vec<f64>>,
     /// Start from these weights (a dmio model file of the same config) instead of a seeded
     /// initialisation: a fine-tuning stage after another run, with its own schedule and optimiser.
     #[arg(long, value_name = "WEIGHTS")]
@@ -126,6 +131,12 @@ pub struct TrainCliArgs {
     /// and the validation keep the preset's max_disp. Default: the preset's depth in every step.
     #[arg(long, value_name = "M", num_args = 1..)]
     pub volume_depths: Vec<usize>,
+    /// The loss counts the pixels whose ground truth is below this many pixels, and SSIM's data
+    /// range is this (not the paper's; default: the preset's max_disp, IGEV's rule), so that
+    /// scenes deeper than the preset (--scene-disparity) are learnt. The validation runs at the
+    /// preset's max_disp and counts every valid pixel, as `dmio eval` does.
+    #[arg(long, value_name = "PIXELS")]
+    pub loss_max_disp: Option<usize>,
     /// Output folder (created; must not hold a run already).
     #[arg(long, required_unless_present = "resume")]
     pub out: Option<PathBuf>,
@@ -200,6 +211,9 @@ impl TrainCliArgs {
         if let Some(r) = &self.noise_contrast {
             a.scenes.noise_contrast = (r[0], r[1]);
         }
+        if let Some(r) = &self.scene_disparity {
+            a.scenes.disparity = (r[0], r[1]);
+        }
         a.init = self.init.clone();
         a.reinit = self.reinit.clone();
         a.freeze = self.freeze.clone();
@@ -210,6 +224,7 @@ impl TrainCliArgs {
         a.refinement_radius = self.refinement_radius.unwrap_or(a.refinement_radius);
         a.refinement_passes = self.refinement_passes.unwrap_or(a.refinement_passes);
         a.volume_depths = self.volume_depths.clone();
+        a.loss_max_disp = self.loss_max_disp;
         if a.seed == VALIDATION_SEED {
             return Err(CliError::input(format!(
                 "--seed {VALIDATION_SEED} is the validation scenes' seed"
@@ -257,6 +272,7 @@ impl TrainCliArgs {
             ("--supersample", self.supersample.is_some()),
             ("--upscaled", self.upscaled.is_some()),
             ("--noise-contrast", self.noise_contrast.is_some()),
+            ("--scene-disparity", self.scene_disparity.is_some()),
             ("--init", self.init.is_some()),
             ("--reinit", !self.reinit.is_empty()),
             ("--freeze", !self.freeze.is_empty()),
@@ -267,6 +283,7 @@ impl TrainCliArgs {
             ("--refinement-radius", self.refinement_radius.is_some()),
             ("--refinement-passes", self.refinement_passes.is_some()),
             ("--volume-depths", !self.volume_depths.is_empty()),
+            ("--loss-max-disp", self.loss_max_disp.is_some()),
         ];
         match given.iter().find(|(_, g)| *g) {
             Some((name, _)) => Err(CliError::input(format!(

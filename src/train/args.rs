@@ -93,6 +93,12 @@ pub struct TrainArgs {
     /// its own (`dmio infer --max-disp`). Empty, the default: the config's `max_disp` in every
     /// step. The saved network, its validation and the loss keep the config's `max_disp`.
     pub volume_depths: Vec<usize>,
+    /// The disparity below which the loss and the training EPE count a pixel, also SSIM's data
+    /// range (spec §17; not the paper's when set): with scenes whose disparities go beyond the
+    /// config's `max_disp` (`SceneLayout::disparity`), the loss can ask for them. `None`, the
+    /// default: the config's `max_disp`, IGEV's rule. Validation runs at the config's depth and
+    /// counts every valid pixel, as `dmio eval` does.
+    pub loss_max_disp: Option<usize>,
 }
 
 /// The deepest cost volume a training step may build (full-resolution pixels).
@@ -117,6 +123,8 @@ pub struct SceneLayout {
     /// [`TextureParams::noise_contrast`]: how far a noise texture's colours span between its two
     /// random colours (0: a uniform surface, textureless like a leaf or a painted wall).
     pub noise_contrast: (f64, f64),
+    /// [`SceneParams::disparity`]: every ground-truth disparity lies in this range (pixels).
+    pub disparity: (f64, f64),
 }
 
 impl Default for SceneLayout {
@@ -129,6 +137,7 @@ impl Default for SceneLayout {
             supersample: p.supersample,
             upscaled: p.upscaled,
             noise_contrast: p.texture.noise_contrast,
+            disparity: p.disparity,
         }
     }
 }
@@ -144,6 +153,7 @@ impl SceneLayout {
             shape_aspect: self.shape_aspect,
             supersample: self.supersample,
             upscaled: self.upscaled,
+            disparity: self.disparity,
             texture: TextureParams {
                 noise_contrast: self.noise_contrast,
                 ..TextureParams::default()
@@ -180,6 +190,7 @@ impl TrainArgs {
             refinement_radius: DEFAULT_CANDIDATE_RADIUS,
             refinement_passes: DEFAULT_PASSES,
             volume_depths: Vec::new(),
+            loss_max_disp: None,
         }
     }
 
@@ -274,6 +285,20 @@ impl TrainArgs {
                 "--volume-depths {m}: each must be a positive multiple of 32, at most {MAX_VOLUME_DEPTH}"
             ));
         }
+        if let Some(m) = self
+            .loss_max_disp
+            .filter(|m| !(1..=MAX_VOLUME_DEPTH).contains(m))
+        {
+            return Err(format!(
+                "--loss-max-disp {m}: must be 1 to {MAX_VOLUME_DEPTH}"
+            ));
+        }
+        let (lo, hi) = self.scenes.disparity;
+        if !(lo.is_finite() && 0.0 < lo && lo < hi && hi < MAX_VOLUME_DEPTH as f64) {
+            return Err(format!(
+                "--scene-disparity {lo} {hi}: must be a range 0 < LO < HI < {MAX_VOLUME_DEPTH}"
+            ));
+        }
         Ok(())
     }
 
@@ -305,6 +330,7 @@ impl TrainArgs {
                 "supersample": self.scenes.supersample,
                 "upscaled": self.scenes.upscaled,
                 "noise_contrast": [self.scenes.noise_contrast.0, self.scenes.noise_contrast.1],
+                "disparity": [self.scenes.disparity.0, self.scenes.disparity.1],
             },
             "init": self.init.as_ref().map(|p| p.display().to_string()),
             "reinit": self.reinit,
@@ -316,6 +342,7 @@ impl TrainArgs {
             "refinement_radius": self.refinement_radius,
             "refinement_passes": self.refinement_passes,
             "volume_depths": self.volume_depths,
+            "loss_max_disp": self.loss_max_disp,
         })
     }
 
@@ -439,6 +466,15 @@ impl TrainArgs {
                     )?,
                 None => Vec::new(),
             },
+            // Optional, and `null` when not set.
+            loss_max_disp: match value.get("loss_max_disp") {
+                None | Some(Value::Null) => None,
+                Some(v) => Some(
+                    v.as_u64()
+                        .ok_or("training settings: `loss_max_disp` is not an unsigned integer")?
+                        as usize,
+                ),
+            },
         })
     }
 }
@@ -454,7 +490,7 @@ fn string_list(value: &Value, name: &str) -> Result<Vec<String>, String> {
 }
 
 /// Reads the `scenes` object of [`TrainArgs::to_json`] (a run written before `shape_aspect`,
-/// `supersample`, `upscaled` and `noise_contrast` existed used their defaults).
+/// `supersample`, `upscaled`, `noise_contrast` and `disparity` existed used their defaults).
 fn scene_layout(value: &Value) -> Result<SceneLayout, String> {
     let bad = || "training settings: bad `scenes`".to_string();
     let defaults = SceneLayout::default();
@@ -471,6 +507,7 @@ fn scene_layout(value: &Value) -> Result<SceneLayout, String> {
         shape_radius: pair("shape_radius").ok_or_else(bad)?,
         shape_aspect: optional_pair("shape_aspect", defaults.shape_aspect).ok_or_else(bad)?,
         noise_contrast: optional_pair("noise_contrast", defaults.noise_contrast).ok_or_else(bad)?,
+        disparity: optional_pair("disparity", defaults.disparity).ok_or_else(bad)?,
         supersample: match &value["supersample"] {
             Value::Null => 1,
             v => v.as_u64().ok_or_else(bad)? as usize,

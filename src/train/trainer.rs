@@ -183,18 +183,21 @@ impl Trainer {
         };
         let tape = Tape::new();
         let (l, r) = (&batch.left, &batch.right);
-        // Only the forward reads the volume's depth; the loss keeps the config's `max_disp`.
+        // Only the forward reads the volume's depth; the loss keeps the config's `max_disp`
+        // unless the run sets its own (`loss_max_disp`).
         let out = self.net.with_volume_depth(self.volume_depth(step), || {
             self.net
                 .train_forward(&tape, l, r, target.0, target.1, iters, &times)
         });
-        let max_disp = self.net.config.max_disp;
+        let max_disp = self.args.loss_max_disp.unwrap_or(self.net.config.max_disp);
         let (gt, valid) = (&batch.disparity, &batch.valid);
         let mut loss =
             total_loss_filled(&out.d0_full, &out.disp_full, gt, valid, target, max_disp).total;
         if self.args.matching_loss > 0.0 {
+            // The matching loss compares the volume's levels: the config's depth.
+            let levels = self.net.config.max_disp;
             let correlation = out.encoded.geometry.correlation();
-            let matching = matching_loss(correlation, gt, valid, max_disp);
+            let matching = matching_loss(correlation, gt, valid, levels);
             loss = loss.add(&matching.mul_scalar(self.args.matching_loss as f32));
         }
         if let Some(refined) = &out.refined {

@@ -201,6 +201,14 @@ fn misuse_of_resume_and_out_is_refused() {
     refused(&["--volume-depths", "96", "40"], "--volume-depths 40");
     refused(&["--volume-depths", "0"], "--volume-depths 0");
     refused(&["--volume-depths", "544"], "--volume-depths 544");
+    refused(&["--loss-max-disp", "0"], "--loss-max-disp 0");
+    refused(&["--loss-max-disp", "513"], "--loss-max-disp 513");
+    refused(&["--scene-disparity", "80", "1"], "--scene-disparity 80 1");
+    refused(&["--scene-disparity", "0", "80"], "--scene-disparity 0 80");
+    refused(
+        &["--scene-disparity", "1", "600"],
+        "--scene-disparity 1 600",
+    );
     // A setting given with --resume: exit 2, naming the option.
     let refused_on_resume = |extra: &[&str], needle: &str| {
         let out = dmio()
@@ -237,6 +245,14 @@ fn misuse_of_resume_and_out_is_refused() {
     refused_on_resume(
         &["--volume-depths", "128"],
         "--volume-depths: a resumed run keeps",
+    );
+    refused_on_resume(
+        &["--scene-disparity", "1", "128"],
+        "--scene-disparity: a resumed run keeps",
+    );
+    refused_on_resume(
+        &["--loss-max-disp", "192"],
+        "--loss-max-disp: a resumed run keeps",
     );
 }
 

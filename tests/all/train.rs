@@ -320,6 +320,7 @@ fn a_fine_tuning_stage_starts_from_the_given_weights() {
             supersample: 2,
             upscaled: 2,
             noise_contrast: (0.0, 0.5),
+            disparity: (2.0, 120.0),
         },
         ..args()
     };
@@ -381,7 +382,78 @@ fn a_fine_tuning_stage_starts_from_the_given_weights() {
     fields.remove("refinement_passes");
     fields.remove("freeze_statistics");
     fields.remove("volume_depths");
+    fields.remove("loss_max_disp");
     assert_eq!(TrainArgs::from_json(&old).unwrap(), args());
+}
+
+/// Scenes deeper than the preset (`SceneLayout::disparity`, `loss_max_disp`): the scenes' ground
+/// truth spans the range asked for, beyond the preset's `max_disp`; the loss counts the pixels
+/// beyond it only with `loss_max_disp`, and `loss_max_disp` at the preset's depth is the step
+/// without it, bit for bit; the settings read back from their JSON, and from a JSON written
+/// before they existed.
+#[test]
+fn a_run_can_train_on_scenes_deeper_than_its_preset() {
+    use dmio::data::{Photos, SceneGenerator};
+    let own = Trainer::new(args()).unwrap().net.config.max_disp;
+    let mut deep = args();
+    deep.scenes.disparity = (1.0, 150.0);
+    deep.loss_max_disp = Some(192);
+    assert_eq!(TrainArgs::from_json(&deep.to_json()).unwrap(), deep);
+    let mut old = deep.to_json();
+    old["scenes"].as_object_mut().unwrap().remove("disparity");
+    old.as_object_mut().unwrap().remove("loss_max_disp");
+    assert_eq!(TrainArgs::from_json(&old).unwrap(), args());
+
+    let params = deep.scenes.params(96, 320);
+    assert_eq!(params.disparity, (1.0, 150.0));
+    let scenes = SceneGenerator::new(params, Photos::none()).unwrap();
+    let deepest = (0..8)
+        .map(|i| {
+            scenes
+                .scene(3, i)
+                .disparity
+                .data()
+                .iter()
+                .fold(0f32, |m, &d| m.max(d))
+        })
+        .fold(0f32, f32::max);
+    assert!(
+        own as f32 <= deepest && deepest <= 150.0,
+        "deepest ground truth {deepest}"
+    );
+
+    // The left half of the crop at 50 px, the right half beyond the preset's depth.
+    let mut batch = source(None).batch(0).unwrap();
+    let (h, w) = (32, 64);
+    let beyond = (own + 20) as f32;
+    batch.disparity = Tensor::from_fn(&[1, 1, h, w], |i| match i % w < w / 2 {
+        true => 50.0,
+        false => beyond,
+    });
+    let one_step = |loss_max_disp: Option<usize>| {
+        let mut t = Trainer::new(TrainArgs {
+            loss_max_disp,
+            ..args()
+        })
+        .unwrap();
+        let stats = t.step(&batch).unwrap();
+        (stats, bits(&t))
+    };
+    let (plain, plain_weights) = one_step(None);
+    let (same, same_weights) = one_step(Some(own));
+    assert_eq!(plain.loss.to_bits(), same.loss.to_bits());
+    assert!(
+        plain_weights == same_weights,
+        "the preset's depth changed the step"
+    );
+    let (deeper, _) = one_step(Some(192));
+    // Counting the far half raises the error: the network starts near 0 px, not near 116.
+    assert!(
+        deeper.epe > plain.epe + 10.0,
+        "{} {}",
+        deeper.epe,
+        plain.epe
+    );
 }
 
 /// `volume_depths`: each step builds its cost volume at one of them, drawn from the seed (each is
