@@ -3,10 +3,10 @@
 
 use super::common::{peak_memory_mib, CliError};
 use super::memory::{check_max_memory, check_training_memory};
-use crate::data::{Photos, SceneGenerator};
+use crate::data::{Photos, SceneGenerator, SceneParams};
 use crate::train::args::{parse_training, DataSpec, TrainArgs};
 use crate::train::run::{run as run_loop, Event, Outcome, RunOptions, ValidationSet};
-use crate::train::source::{BatchSource, DatasetSource, ProceduralSource};
+use crate::train::source::{BatchSource, DatasetSource, DepthScaledSource, ProceduralSource};
 use crate::train::state::{load_state, saved_options};
 use crate::train::trainer::Trainer;
 use crate::train::validation::{aloe_set, procedural_set, VALIDATION_SEED};
@@ -137,6 +137,11 @@ pub struct TrainCliArgs {
     /// preset's max_disp and counts every valid pixel, as `dmio eval` does.
     #[arg(long, value_name = "PIXELS")]
     pub loss_max_disp: Option<usize>,
+    /// With --volume-depths: each step's procedural scenes follow its volume's depth D (not the
+    /// paper's): their disparity range and the loss's bound are those of the preset's depth times
+    /// D over it (1-80 px at 96, 1.3-107 px at 128). The validation keeps the preset's scenes.
+    #[arg(long)]
+    pub scenes_follow_depth: bool,
     /// Output folder (created; must not hold a run already).
     #[arg(long, required_unless_present = "resume")]
     pub out: Option<PathBuf>,
@@ -225,6 +230,7 @@ impl TrainCliArgs {
         a.refinement_passes = self.refinement_passes.unwrap_or(a.refinement_passes);
         a.volume_depths = self.volume_depths.clone();
         a.loss_max_disp = self.loss_max_disp;
+        a.scenes_follow_depth = self.scenes_follow_depth;
         if a.seed == VALIDATION_SEED {
             return Err(CliError::input(format!(
                 "--seed {VALIDATION_SEED} is the validation scenes' seed"
@@ -284,6 +290,7 @@ impl TrainCliArgs {
             ("--refinement-passes", self.refinement_passes.is_some()),
             ("--volume-depths", !self.volume_depths.is_empty()),
             ("--loss-max-disp", self.loss_max_disp.is_some()),
+            ("--scenes-follow-depth", self.scenes_follow_depth),
         ];
         match given.iter().find(|(_, g)| *g) {
             Some((name, _)) => Err(CliError::input(format!(
@@ -307,6 +314,31 @@ fn scene_generator(settings: &TrainArgs) -> Result<SceneGenerator, CliError> {
     let photos = Photos::bundled().map_err(|e| CliError::Failed(e.to_string()))?;
     let params = settings.scenes.params(settings.crop.0, settings.crop.1);
     SceneGenerator::new(params, photos).map_err(|e| CliError::input(e.to_string()))
+}
+
+/// One scene generator per depth of `settings.volume_depths`, its disparities the layout's scaled
+/// by that depth over `own_depth` (`TrainArgs::scenes_follow_depth`).
+fn depth_scaled_generators(
+    settings: &TrainArgs,
+    own_depth: usize,
+) -> Result<Vec<(usize, SceneGenerator)>, CliError> {
+    let photos = Photos::bundled().map_err(|e| CliError::Failed(e.to_string()))?;
+    let (h, w) = settings.crop;
+    let mut generators = Vec::new();
+    for &depth in &settings.volume_depths {
+        let (lo, hi) = settings.scenes.disparity;
+        let ratio = depth as f64 / own_depth as f64;
+        let params = SceneParams {
+            disparity: (lo * ratio, hi * ratio),
+            ..settings.scenes.params(h, w)
+        };
+        let generator = SceneGenerator::new(params, photos.clone());
+        generators.push((
+            depth,
+            generator.map_err(|e| CliError::input(e.to_string()))?,
+        ));
+    }
+    Ok(generators)
 }
 
 /// The Aloe folder: `assets/aloe` below the current folder, else in this source tree.
@@ -354,6 +386,14 @@ pub fn run(args: &TrainCliArgs) -> Result<(), CliError> {
     let settings = trainer.args.clone();
     let generator = scene_generator(&settings)?;
     let source: Box<dyn BatchSource> = match &settings.data {
+        DataSpec::Procedural if settings.scenes_follow_depth => {
+            let own_depth = trainer.net.config.max_disp;
+            Box::new(DepthScaledSource {
+                generators: depth_scaled_generators(&settings, own_depth)?,
+                args: settings.clone(),
+                own_depth,
+            })
+        }
         DataSpec::Procedural => Box::new(ProceduralSource {
             generator: scene_generator(&settings)?,
             seed: settings.seed,

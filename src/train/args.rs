@@ -5,6 +5,8 @@ use crate::data::texture::TextureParams;
 use crate::data::SceneParams;
 use crate::dmio::config::TrainingMode;
 use crate::dmio::refinement::{DEFAULT_CANDIDATE_RADIUS, DEFAULT_PASSES, MAX_PASSES};
+use crate::tensor::random::{derive_seed, rng};
+use rand::Rng;
 use serde_json::{json, Value};
 use std::path::PathBuf;
 
@@ -99,7 +101,16 @@ pub struct TrainArgs {
     /// default: the config's `max_disp`, IGEV's rule. Validation runs at the config's depth and
     /// counts every valid pixel, as `dmio eval` does.
     pub loss_max_disp: Option<usize>,
+    /// With `volume_depths`, each step's procedural scenes follow its volume's depth `D` (not
+    /// the paper's): their disparity range is the layout's times `D / max_disp`, and so is the
+    /// loss's bound (`loss_max_disp`, or the config's `max_disp`), so that deeper volumes come
+    /// with deeper scenes in the same proportion while the steps at the config's depth see the
+    /// layout's own scenes. The validation keeps the layout's scenes.
+    pub scenes_follow_depth: bool,
 }
+
+/// The stream of the cost volume's depth in each step (`TrainArgs::volume_depths`).
+const DEPTH_STREAM: u64 = 0xD3E9;
 
 /// The deepest cost volume a training step may build (full-resolution pixels).
 pub const MAX_VOLUME_DEPTH: usize = 512;
@@ -191,7 +202,33 @@ impl TrainArgs {
             refinement_passes: DEFAULT_PASSES,
             volume_depths: Vec::new(),
             loss_max_disp: None,
+            scenes_follow_depth: false,
         }
+    }
+
+    /// The depth (full-resolution pixels) of step `step`'s cost volume: one of `volume_depths`,
+    /// drawn from the seed and the step, or `own` (the config's `max_disp`) if there are none.
+    pub fn volume_depth(&self, own: usize, step: u64) -> usize {
+        let depths = &self.volume_depths;
+        match depths.len() {
+            0 => own,
+            n => depths[rng(derive_seed(self.seed, &[DEPTH_STREAM, step])).gen_range(0..n)],
+        }
+    }
+
+    /// `D / own` for step `step` with `scenes_follow_depth` (`D` its volume's depth), else 1.
+    fn depth_ratio(&self, own: usize, step: u64) -> f64 {
+        match self.scenes_follow_depth {
+            true => self.volume_depth(own, step) as f64 / own as f64,
+            false => 1.0,
+        }
+    }
+
+    /// The disparity below which step `step`'s loss counts a pixel (also SSIM's data range):
+    /// `loss_max_disp` or `own`, scaled with `scenes_follow_depth`.
+    pub fn loss_depth(&self, own: usize, step: u64) -> usize {
+        let base = self.loss_max_disp.unwrap_or(own);
+        (base as f64 * self.depth_ratio(own, step)).round() as usize
     }
 
     /// A problem with the settings, naming the setting.
@@ -293,6 +330,16 @@ impl TrainArgs {
                 "--loss-max-disp {m}: must be 1 to {MAX_VOLUME_DEPTH}"
             ));
         }
+        if self.scenes_follow_depth && self.volume_depths.is_empty() {
+            return Err(
+                "--scenes-follow-depth: needs --volume-depths (the depths to follow)".into(),
+            );
+        }
+        if self.scenes_follow_depth && self.data != DataSpec::Procedural {
+            return Err(
+                "--scenes-follow-depth: only procedural scenes can follow the depth".into(),
+            );
+        }
         let (lo, hi) = self.scenes.disparity;
         if !(lo.is_finite() && 0.0 < lo && lo < hi && hi < MAX_VOLUME_DEPTH as f64) {
             return Err(format!(
@@ -343,6 +390,7 @@ impl TrainArgs {
             "refinement_passes": self.refinement_passes,
             "volume_depths": self.volume_depths,
             "loss_max_disp": self.loss_max_disp,
+            "scenes_follow_depth": self.scenes_follow_depth,
         })
     }
 
@@ -474,6 +522,12 @@ impl TrainArgs {
                         .ok_or("training settings: `loss_max_disp` is not an unsigned integer")?
                         as usize,
                 ),
+            },
+            scenes_follow_depth: match value.get("scenes_follow_depth") {
+                Some(v) => v
+                    .as_bool()
+                    .ok_or("training settings: `scenes_follow_depth` is not a boolean")?,
+                None => false,
             },
         })
     }

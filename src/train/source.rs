@@ -3,6 +3,7 @@
 //! Samples of a batch are built in parallel, each by one task, and stacked in order, so the
 //! result does not depend on the number of threads.
 
+use super::args::TrainArgs;
 use super::TrainError;
 pub use crate::data::Batch;
 use crate::data::{fill_nearest, DenseAugmentor, SceneGenerator, SparseAugmentor, StereoSample};
@@ -35,6 +36,31 @@ impl BatchSource for ProceduralSource {
     fn batch(&self, step: u64) -> Result<Batch, TrainError> {
         let start = step * self.batch as u64;
         Ok(self.generator.batch(self.seed, start, self.batch))
+    }
+}
+
+/// The procedural stream of a run whose scenes follow its volume's depth
+/// (`TrainArgs::scenes_follow_depth`): step `k` takes the scenes of [`ProceduralSource`] from
+/// the generator of its depth, whose disparities are the layout's scaled by that depth.
+pub struct DepthScaledSource {
+    /// One generator per depth of the run's `volume_depths`: `(depth, generator)`.
+    pub generators: Vec<(usize, SceneGenerator)>,
+    /// The run's settings, which draw each step's depth.
+    pub args: TrainArgs,
+    /// The config's `max_disp`.
+    pub own_depth: usize,
+}
+
+impl BatchSource for DepthScaledSource {
+    fn batch(&self, step: u64) -> Result<Batch, TrainError> {
+        let depth = self.args.volume_depth(self.own_depth, step);
+        let (_, generator) = self
+            .generators
+            .iter()
+            .find(|(d, _)| *d == depth)
+            .ok_or_else(|| TrainError::Settings(format!("no scenes of depth {depth}")))?;
+        let start = step * self.args.batch as u64;
+        Ok(generator.batch(self.args.seed, start, self.args.batch))
     }
 }
 

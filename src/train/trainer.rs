@@ -16,14 +16,10 @@ use crate::layers::schedule::OneCycle;
 use crate::layers::{Entry, Module, StateDict};
 use crate::tensor::random::{derive_seed, rng};
 use crate::tensor::Tensor;
-use rand::Rng;
 use std::path::Path;
 
 /// The stream of the bridge times `t_k` (spec §15.3), one generator per step.
 const TIMES_STREAM: u64 = 0x7431;
-
-/// The stream of the cost volume's depth in each step (`TrainArgs::volume_depths`).
-const DEPTH_STREAM: u64 = 0xD3E9;
 
 /// What one step measured.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -150,11 +146,7 @@ impl Trainer {
     /// The depth (full-resolution pixels) of step `step`'s cost volume: one of `volume_depths`,
     /// drawn from the seed and the step, or the config's `max_disp` if there are none.
     pub fn volume_depth(&self, step: u64) -> usize {
-        let depths = &self.args.volume_depths;
-        match depths.len() {
-            0 => self.net.config.max_disp,
-            n => depths[rng(derive_seed(self.args.seed, &[DEPTH_STREAM, step])).gen_range(0..n)],
-        }
+        self.args.volume_depth(self.net.config.max_disp, step)
     }
 
     /// Optimiser steps done so far.
@@ -184,12 +176,12 @@ impl Trainer {
         let tape = Tape::new();
         let (l, r) = (&batch.left, &batch.right);
         // Only the forward reads the volume's depth; the loss keeps the config's `max_disp`
-        // unless the run sets its own (`loss_max_disp`).
+        // unless the run sets its own (`loss_max_disp`) or its scenes follow the depth.
         let out = self.net.with_volume_depth(self.volume_depth(step), || {
             self.net
                 .train_forward(&tape, l, r, target.0, target.1, iters, &times)
         });
-        let max_disp = self.args.loss_max_disp.unwrap_or(self.net.config.max_disp);
+        let max_disp = self.args.loss_depth(self.net.config.max_disp, step);
         let (gt, valid) = (&batch.disparity, &batch.valid);
         let mut loss =
             total_loss_filled(&out.d0_full, &out.disp_full, gt, valid, target, max_disp).total;

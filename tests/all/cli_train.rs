@@ -209,6 +209,10 @@ fn misuse_of_resume_and_out_is_refused() {
         &["--scene-disparity", "1", "600"],
         "--scene-disparity 1 600",
     );
+    refused(
+        &["--scenes-follow-depth"],
+        "--scenes-follow-depth: needs --volume-depths",
+    );
     // A setting given with --resume: exit 2, naming the option.
     let refused_on_resume = |extra: &[&str], needle: &str| {
         let out = dmio()
@@ -253,6 +257,10 @@ fn misuse_of_resume_and_out_is_refused() {
     refused_on_resume(
         &["--loss-max-disp", "192"],
         "--loss-max-disp: a resumed run keeps",
+    );
+    refused_on_resume(
+        &["--scenes-follow-depth"],
+        "--scenes-follow-depth: a resumed run keeps",
     );
 }
 

@@ -386,6 +386,96 @@ fn a_fine_tuning_stage_starts_from_the_given_weights() {
     assert_eq!(TrainArgs::from_json(&old).unwrap(), args());
 }
 
+/// Scenes that follow the volume's depth (`scenes_follow_depth`): a step's loss bound is its
+/// depth (or `loss_max_disp` scaled by it), its scenes' disparities the layout's scaled by it, and
+/// a step at the config's own depth is the step without the setting, bit for bit; it needs
+/// `volume_depths`, and reads back from its JSON and as off from a JSON written before it.
+#[test]
+fn a_run_can_deepen_its_scenes_with_its_volumes() {
+    use dmio::data::{Photos, SceneGenerator, SceneParams};
+    use dmio::train::source::DepthScaledSource;
+    let own = Trainer::new(args()).unwrap().net.config.max_disp;
+    let follow = TrainArgs {
+        volume_depths: vec![own, 2 * own],
+        scenes_follow_depth: true,
+        ..args()
+    };
+    assert_eq!(TrainArgs::from_json(&follow.to_json()).unwrap(), follow);
+    let mut old = follow.to_json();
+    old.as_object_mut().unwrap().remove("scenes_follow_depth");
+    assert!(!TrainArgs::from_json(&old).unwrap().scenes_follow_depth);
+    let lonely = TrainArgs {
+        scenes_follow_depth: true,
+        ..args()
+    };
+    let err = lonely.validate().unwrap_err();
+    assert!(err.contains("needs --volume-depths"), "{err}");
+
+    let steps: Vec<u64> = (0..40).collect();
+    let deep = |step: &&u64| follow.volume_depth(own, **step) == 2 * own;
+    let (deep_steps, own_steps): (Vec<&u64>, Vec<&u64>) = steps.iter().partition(deep);
+    assert!(!deep_steps.is_empty() && !own_steps.is_empty());
+    for &step in &steps {
+        assert_eq!(follow.loss_depth(own, step), follow.volume_depth(own, step));
+        assert_eq!(args().loss_depth(own, step), own);
+        let wider = TrainArgs {
+            loss_max_disp: Some(120),
+            ..follow.clone()
+        };
+        let want = 120 * follow.volume_depth(own, step) / own;
+        assert_eq!(wider.loss_depth(own, step), want);
+    }
+
+    let generator = |scale: f64| {
+        let params = SceneParams {
+            disparity: (1.0 * scale, 80.0 * scale),
+            ..follow.scenes.params(32, 256)
+        };
+        SceneGenerator::new(params, Photos::none()).unwrap()
+    };
+    let source = DepthScaledSource {
+        generators: vec![(own, generator(1.0)), (2 * own, generator(2.0))],
+        args: follow.clone(),
+        own_depth: own,
+    };
+    let deepest = |step: u64| {
+        let batch = source.batch(step).unwrap();
+        batch.disparity.data().iter().fold(0f32, |m, &d| m.max(d))
+    };
+    let deep_max = deep_steps.iter().map(|&&s| deepest(s)).fold(0f32, f32::max);
+    let own_max = own_steps.iter().map(|&&s| deepest(s)).fold(0f32, f32::max);
+    assert!(own_max <= 80.0, "{own_max}");
+    assert!(80.0 < deep_max && deep_max <= 160.0, "{deep_max}");
+
+    // A seed whose first step is at the config's depth: that step, with and without following.
+    let seed = (11..).find(|&seed| {
+        TrainArgs {
+            seed,
+            ..follow.clone()
+        }
+        .volume_depth(own, 0)
+            == own
+    });
+    let follow_own = TrainArgs {
+        seed: seed.unwrap(),
+        ..follow.clone()
+    };
+    let batch = source.batch(0).unwrap();
+    let first_step = |args: TrainArgs| {
+        let mut t = Trainer::new(args).unwrap();
+        let stats = t.step(&batch).unwrap();
+        (stats.loss.to_bits(), bits(&t))
+    };
+    let plain = TrainArgs {
+        scenes_follow_depth: false,
+        ..follow_own.clone()
+    };
+    assert!(
+        first_step(follow_own) == first_step(plain),
+        "following changed a step at the config's depth"
+    );
+}
+
 /// Scenes deeper than the preset (`SceneLayout::disparity`, `loss_max_disp`): the scenes' ground
 /// truth spans the range asked for, beyond the preset's `max_disp`; the loss counts the pixels
 /// beyond it only with `loss_max_disp`, and `loss_max_disp` at the preset's depth is the step
